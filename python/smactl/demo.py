@@ -86,7 +86,11 @@ def run_demo(
     logs = [id_log]
     runs: list[tuple[str, str, Path]] = []
     for name in experiments.EXPERIMENTS:
-        ctrls = ["none"] if name in experiments.OPEN_LOOP else list(experiments.CONTROLLERS)
+        ctrls = (
+            ["none"]
+            if name in experiments.OPEN_LOOP
+            else [*experiments.CONTROLLERS, experiments.ORACLE]
+        )
         for ctrl in ctrls:
             t1 = time.perf_counter()
             path = out / experiments.log_name(name, ctrl)

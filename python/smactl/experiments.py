@@ -31,6 +31,11 @@ OPEN_LOOP = ("open-loop-random",)
 EXPERIMENTS = OPEN_LOOP + CLOSED_LOOP
 #: Controller names as they appear in log file names, and the controller mode each runs.
 CONTROLLERS = {"anpmpc": "mpc", "pid": "pid"}
+#: The physical floor: a minimum-time bang-bang controller that reads the simulated wire's true
+#: strain (no sensor noise, no model) and switches between the current limits every period.
+#: No controller limited to the same currents and period can do much better, so its figures
+#: say how much of an error is the wire's and how much the controller's (docs/mpc.md).
+ORACLE = "oracle"
 
 
 @dataclass(frozen=True)
@@ -149,7 +154,7 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             170.0,
             _sine(0.5, 0.35, 0.05, 10.0),
             lead_in_s=10.0,
-            cooling=((50.0, 1.6, 0.15),),
+            cooling=((50.0, 1.2, 0.15),),
             load=((90.0, 1.0), (130.0, -2.0)),
             notes="tube removed at 50 s (cooling x1.6, fluctuating); spring "
             "pre-tension +1 N at 90 s, -1 N at 130 s",
@@ -208,18 +213,22 @@ def run(
     progress: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     """Runs one experiment with one controller on a fresh simulated wire, as fast as the CPU
-    allows, logging to `out` (MCAP). `controller` is `anpmpc`, `pid` or `none` (open loop)."""
+    allows, logging to `out` (MCAP). `controller` is `anpmpc`, `pid`, `oracle` (the physical
+    floor, see `ORACLE`) or `none` (open loop)."""
     exp = define(name, *(i_range or (0.15, 0.5)), seed=seed)
+    want = "none" if exp.open_loop else f"{', '.join(CONTROLLERS)} or {ORACLE}"
     if exp.open_loop != (controller == "none"):
-        want = "none" if exp.open_loop else "anpmpc or pid"
         raise ValueError(f"experiment {name!r} runs with controller {want}, not {controller!r}")
+    oracle = controller == ORACLE
+    if not (exp.open_loop or oracle or controller in CONTROLLERS):
+        raise ValueError(f"unknown controller {controller!r}; expected one of {want}")
     settings = json.loads(_core.controller_settings(preset, settings_json))
     lo_a, hi_a = i_range or (settings["u_min_a"], settings["u_max_a"])
     hot, cold = strain_range(model)
     backend = SimBackend(
         {ACTUATOR: PlantConfig(preset=plant, seed=seed, cooling=exp.cooling, load=exp.load)}
     )
-    mode = "open-loop" if exp.open_loop else CONTROLLERS[controller]
+    mode = "open-loop" if exp.open_loop or oracle else CONTROLLERS[controller]
     meta = run_metadata(
         "sim",
         experiment=name,
@@ -263,7 +272,12 @@ def run(
             if exp.open_loop:
                 loop.set_open_loop(ACTUATOR, min(max(ref, lo_a), hi_a))
             else:
-                loop.set_setpoint(ACTUATOR, hot + ref * (cold - hot))
+                setpoint = hot + ref * (cold - hot)
+                loop.set_setpoint(ACTUATOR, setpoint)
+                if oracle:
+                    # Hot wires are short: too long -> heat.
+                    too_long = backend.plant(ACTUATOR).strain_true > setpoint
+                    loop.set_open_loop(ACTUATOR, hi_a if too_long else lo_a)
             loop.period()
             backend.advance(TS)
             if progress:

@@ -57,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import isotonic_regression
 
 from smactl import _core
 from smactl.config import HARD_MAX_CURRENT_A
@@ -796,20 +797,52 @@ def extract_curves(
     return curves
 
 
+def wire_direction(curves: Sequence[CurveData]) -> float:
+    """-1 if the wire's strain falls as it heats (a wire that contracts, every SMA actuator
+    under a bias load), +1 if it rises: the sign of the strain's change against the
+    temperature's over all curves together, each curve end to end."""
+    votes = sum(
+        float(np.sign((c.strain[-1] - c.strain[0]) * (c.temperature_c[-1] - c.temperature_c[0])))
+        for c in curves
+        if len(c.strain) >= 2
+    )
+    return -1.0 if votes <= 0 else 1.0
+
+
+def monotone_strain(c: CurveData, direction: float) -> np.ndarray:
+    """The curve's strain made monotone in the wire's direction (isotonic regression in sample
+    order, scipy's pool-adjacent-violators), which is what the network is trained on.
+
+    Why: a first-order curve starts where the current reverses, but the wire's temperature
+    lags the thermal model's estimate (latent heat, the model's own error), so the wire keeps
+    transforming for a moment while the estimate already runs back: the recorded strain dips
+    against the hysteresis's direction at the curve's start. A network fitted to the dip bends
+    the model the wrong way there, and the MPC, predicting that cooling first lowers the
+    strain, can hold the wire in the dead band (measured on flexinol_90c_thin: sine RMS 0.012
+    against 0.0008 once the curves are monotone, docs/identification.md)."""
+    falling_t = c.temperature_c[-1] < c.temperature_c[0]
+    increasing = (direction < 0) == falling_t
+    return np.asarray(isotonic_regression(c.strain, increasing=increasing).x, dtype=float)
+
+
 def train_settings(settings: IdentifySettings) -> dict[str, Any]:
     """The `train_curve` settings identification uses: the core's defaults with `starts`."""
     return {**_core.train_default_settings(), "starts": int(settings.starts)}
 
 
-def fit_curve(c: CurveData, train: Mapping[str, Any]) -> dict[str, Any]:
-    """One network, LM with several deterministic starts; the model file's curve entry."""
+def fit_curve(
+    c: CurveData, train: Mapping[str, Any], direction: float | None = None
+) -> dict[str, Any]:
+    """One network, LM with several deterministic starts; the model file's curve entry. With a
+    `direction` (see `wire_direction`) the network is trained on `monotone_strain`."""
     if len(c.temperature_c) < _core.MLP_N_WEIGHTS:
         raise IdentifyError(
             f"{c.kind.upper()} curve {c.index}: {len(c.temperature_c)} finite samples, a "
             f"network needs at least {_core.MLP_N_WEIGHTS}"
         )
     try:
-        res = _core.train_curve(c.temperature_c.tolist(), c.strain.tolist(), dict(train))
+        y = c.strain if direction is None else monotone_strain(c, direction)
+        res = _core.train_curve(c.temperature_c.tolist(), y.tolist(), dict(train))
     except _core.SmactlError as e:
         raise IdentifyError(f"{c.kind.upper()} curve {c.index}: {e}") from e
     return {
@@ -842,9 +875,10 @@ def fit(
     train = train_settings(data.settings)
     tables: dict[str, list[dict[str, Any]]] = {"foa": [], "fod": []}
     curves = extract_curves(data, temps)
+    direction = wire_direction(curves)
     n = workers if workers is not None else min(4, os.cpu_count() or 1)
     with ThreadPoolExecutor(max_workers=max(1, n)) as pool:
-        fitted = list(pool.map(lambda c: fit_curve(c, train), curves))
+        fitted = list(pool.map(lambda c: fit_curve(c, train, direction), curves))
     for c, entry in zip(curves, fitted, strict=True):
         tables[c.kind].append(entry)
     for kind, tab in tables.items():
@@ -864,6 +898,8 @@ def fit(
         "identify": data.settings.to_dict(),
         "train": train,
         "temperature": "thermal model (2.38) with measured V/I, as the controller estimates it",
+        "curves": "strain made monotone in the wire's direction (isotonic regression)",
+        "direction": direction,
         **(provenance or {}),
     }
     try:

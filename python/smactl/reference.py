@@ -1052,6 +1052,14 @@ class _Npm:
             m.peak = _Ext(t, y)
         return y, dy, moved
 
+    def major_direction(self) -> float:
+        """-1 if the strain falls along the major ascending curve, else +1 (core: same name)."""
+        lo, hi = self.foa_levels[0], self.foa_levels[-1]
+        m = self.init(lo)
+        y_lo = self.step(m, lo)[0]
+        y_hi = self.step(m, hi)[0]
+        return -1.0 if y_hi < y_lo else 1.0
+
 
 def _step_partials(th: Thermal, t: float, u: float, r: float, ts: float) -> tuple[float, ...]:
     """(2.38) and its partials, in the core's operation order."""
@@ -1105,9 +1113,13 @@ def mpc_residuals(
     dt = np.zeros(nu)
     res: list[float] = []
     rows: list[Array] = []
+    direction = npm.major_direction() if s.get("monotone", False) else 0.0
+    env: tuple[float, Array, float] | None = None
     for j in range(1, n2 + 1):
         i = min((j - 1) // block, nu - 1)
+        t_before = t
         t, a, b = _step_partials(th, t, u[i], r, s["ts"])
+        moved_t = float(int(t > t_before) - int(t < t_before))
         dt = dt * a
         dt[i] += b
         y, slope, moved = npm.step(m, t)
@@ -1126,6 +1138,12 @@ def mpc_residuals(
             dy = dy + (anchor.dy + anchor.dt * k)
         if moved:
             m.peak = _Ext(m.peak.t, m.peak.y, dt.copy(), dy.copy())
+        # Monotone envelope (core: `monotone_envelope`): hold the last value where the model
+        # moves against the wire's direction while the temperature keeps its own.
+        if env is not None and direction != 0.0 and moved_t != 0.0 and env[2] == moved_t:
+            if (y - env[0]) * direction * moved_t < 0.0:
+                y, dy = env[0], env[1]
+        env = (y, dy, moved_t)
         if j >= n1:
             yd = setpoints[min(j, len(setpoints) - 1)]
             res.append((yd - (y + bias)) / s["y_scale"])

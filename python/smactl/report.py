@@ -38,7 +38,7 @@ Array = np.ndarray
 EXPERIMENTS: tuple[str, ...] = ("steps", "sine-0.05hz", "sine-0.1hz", "sine-0.05hz-disturbed")
 #: Controllers in column order; others get their own column after these.
 CONTROLLERS: tuple[str, ...] = ("anpmpc", "pid")
-_COLUMN = {"anpmpc": "smactl ANPMPC", "pid": "PID"}
+_COLUMN = {"anpmpc": "smactl ANPMPC", "pid": "PID", "oracle": "floor (oracle)"}
 KINDS: tuple[str, ...] = ("identification", "prediction", "steps", "tracking")
 
 #: The thesis's measured numbers (SPEC section 9), in strain.
@@ -48,6 +48,12 @@ THESIS: dict[str, float] = {
     "steps.rms": 0.0007,  # ANPMPC step references (Fig 2.21)
     "sine-0.05hz-disturbed.rms": 0.0012,  # ANPMPC 0.05 Hz sine, disturbed (Fig 2.24)
 }
+_ORACLE_NOTE = (
+    " The floor (oracle) column is a minimum-time bang-bang controller that reads the simulated"
+    " wire's true strain (no noise, no model) with the same current limits and period: a"
+    " figure near it is limited by the wire (heating and cooling rates), not by the controller;"
+    " a thesis figure below it cannot be reached on this wire with these references."
+)
 _PRED_KEYS = ("npm_rms", "npm_max_error", "anpm_rms", "anpm_max_error")
 _THESIS_TEXT = {k: f"{v:g}" for k, v in THESIS.items()}  # as the thesis prints them
 
@@ -662,7 +668,10 @@ def write_report(out_dir: PathLike, sections: ReportSections) -> Path:
         "## Summary\n\nsmactl's numbers are computed from the logs, against the true strain "
         "of the simulated plant when logged (else the measured strain); the thesis's were "
         "measured on its bench (Srivastava 2016). [model] rows are the NPM/ANPM "
-        "predictions of the open-loop run.\n\n" + _table(header, rows),
+        "predictions of the open-loop run."
+        + (_ORACLE_NOTE if "oracle" in _controllers(sections.experiments) else "")
+        + "\n\n"
+        + _table(header, rows),
     ]
     if sections.identification:
         parts.append(_identification_md(sections.identification, d))

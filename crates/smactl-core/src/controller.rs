@@ -365,6 +365,8 @@ impl StepOutput {
 pub struct Controller {
     state: ControllerState,
     mpc: Mpc,
+    /// The offline model's [`crate::preisach::Npm::major_direction`] (derived, not state).
+    direction: f64,
 }
 
 /// Everything a controller remembers (the MPC is stateless and rebuilt from the settings).
@@ -398,6 +400,7 @@ impl TryFrom<ControllerState> for Controller {
     fn try_from(state: ControllerState) -> Result<Self, Error> {
         Ok(Self {
             mpc: Mpc::new(state.settings.mpc)?,
+            direction: state.anpm.offline().major_direction(),
             state,
         })
     }
@@ -534,6 +537,14 @@ impl Controller {
         if sample_ok && cfg.temperature_gain > 0.0 {
             let off = s.anpm.offline();
             let (y_off, slope) = off.output_slope(&off.active(&s.memory_offline), t);
+            // A slope against the wire's direction is a fitting artefact (a curve's local
+            // wiggle): following it would push the estimate the wrong way, faster than the
+            // thermal model can pull it back, and pin it there (seen on the thin wire).
+            let slope = if slope * self.direction > 0.0 {
+                slope
+            } else {
+                0.0
+            };
             let e = x.strain - y_off;
             let s0 = cfg.temperature_slope_min;
             let dt = cfg.temperature_gain * e * slope / (slope * slope + s0 * s0);

@@ -155,6 +155,15 @@ pub struct MpcSettings {
     /// Weight of the terminal residual `T* - T(k+N2)`, per kelvin, in the normalised cost
     /// (0: none, the thesis).
     pub terminal_weight: f64,
+    /// Hold the predicted strain where, along a monotone stretch of the predicted temperature,
+    /// the model moves against the wire's direction ([`Npm::major_direction`]): a physical
+    /// wire never does, an identified model does at the start of FOR curves (the wire's
+    /// temperature lagged the estimate while they were recorded) and where a minor loop is
+    /// wiped out. Without it such a dip inside the horizon can outweigh the terminal term and
+    /// hold the wire in the dead band (the thin wire's sine). Missing in JSON: false (the
+    /// behaviour before the setting existed, so old logs replay).
+    #[serde(default)]
+    pub monotone: bool,
 }
 
 impl MpcSettings {
@@ -181,6 +190,7 @@ impl MpcSettings {
             block: 1,
             init: InitialGuess::Hold,
             terminal_weight: 0.0,
+            monotone: false,
         }
     }
 
@@ -271,6 +281,7 @@ impl Default for MpcSettings {
             block: 3,
             init: InitialGuess::Feedforward,
             terminal_weight: 0.2,
+            monotone: true,
         }
     }
 }
@@ -474,6 +485,32 @@ impl Anchors {
     }
 }
 
+/// One step of the monotone envelope (see [`MpcSettings::monotone`]): `(y, dy)` unless the
+/// temperature kept its direction (`moved`, the sign of this step's change) and the strain
+/// moved against `dir * moved`, in which case the envelope's last value and derivative are
+/// held. `dir = 0` turns it off; a reversal of the temperature restarts it.
+#[inline]
+fn monotone_envelope(
+    env: &mut Option<(f64, UVec, f64)>,
+    y: f64,
+    dy: UVec,
+    moved: f64,
+    dir: f64,
+) -> (f64, UVec) {
+    let out = match *env {
+        Some((ye, dye, m)) if dir != 0.0 && moved != 0.0 && m == moved => {
+            if (y - ye) * dir * moved < 0.0 {
+                (ye, dye)
+            } else {
+                (y, dy)
+            }
+        }
+        _ => (y, dy),
+    };
+    *env = Some((out.0, out.1, moved));
+    out
+}
+
 /// Bitwise equality of two extrema.
 #[inline]
 fn same(a: &Extremum, b: &Extremum) -> bool {
@@ -552,7 +589,7 @@ impl Mpc {
         th: &ThermalParams,
         x: &MpcInput<'_>,
         u: &UVec,
-        t_target: f64,
+        (t_target, dir): (f64, f64),
         sink: &mut S,
     ) {
         let s = &self.settings;
@@ -564,11 +601,16 @@ impl Mpc {
         let mut peak = mem.peak();
         let mut dpeak: Option<(UVec, UVec)> = None;
         let mut anchors = Anchors::new();
+        // The monotone envelope: the last costed (y, dy/dU) and the sign of the temperature
+        // step that produced it.
+        let mut env: Option<(f64, UVec, f64)> = None;
         for j in 1..=s.n2 {
             let i = self.move_index(j - 1);
             let (next, a, b) = th.step_partials(t, u[i], x.r, s.ts);
             dt *= a;
             dt[i] += b;
+            // The sign of the temperature step (0 when it did not move).
+            let moved = f64::from(i8::from(next > t) - i8::from(next < t));
             t = next;
             let (y, slope) = npm.step_slope(&mut mem, t);
             let top = mem.extrema().last().copied();
@@ -589,6 +631,7 @@ impl Mpc {
                 dpeak = Some((dt, dy));
             }
             peak = p;
+            let (y, dy) = monotone_envelope(&mut env, y, dy, moved, dir);
             if j >= s.n1 {
                 let yd = Self::setpoint(x.setpoints, j);
                 let r = (yd - (y + x.bias)) * inv_y;
@@ -628,7 +671,7 @@ impl Mpc {
             return 0;
         }
         let mut rows = Rows { out, n: 0 };
-        self.predict(npm, th, x, u, t_target, &mut rows);
+        self.predict(npm, th, x, u, (t_target, self.direction(npm)), &mut rows);
         rows.n
     }
 
@@ -644,8 +687,29 @@ impl Mpc {
         if x.setpoints.is_empty() {
             return f64::NAN;
         }
+        self.cost_dir(npm, th, x, u, t_target, self.direction(npm))
+    }
+
+    /// The direction the monotone envelope enforces (0: off).
+    fn direction(&self, npm: &Npm) -> f64 {
+        if self.settings.monotone {
+            npm.major_direction()
+        } else {
+            0.0
+        }
+    }
+
+    fn cost_dir(
+        &self,
+        npm: &Npm,
+        th: &ThermalParams,
+        x: &MpcInput<'_>,
+        u: &UVec,
+        t_target: f64,
+        dir: f64,
+    ) -> f64 {
         let mut c = CostOnly(0.0);
-        self.predict(npm, th, x, u, t_target, &mut c);
+        self.predict(npm, th, x, u, (t_target, dir), &mut c);
         c.0
     }
 
@@ -656,9 +720,10 @@ impl Mpc {
         x: &MpcInput<'_>,
         u: &UVec,
         t_target: f64,
+        dir: f64,
     ) -> Normal {
         let mut n = Normal::new();
-        self.predict(npm, th, x, u, t_target, &mut n);
+        self.predict(npm, th, x, u, (t_target, dir), &mut n);
         n
     }
 
@@ -774,6 +839,7 @@ impl Mpc {
             u
         };
         let hold = clip(x.u_prev);
+        let dir = self.direction(npm);
         let need_ff = s.init != InitialGuess::Hold || s.terminal_weight > 0.0;
         let (t_target, u_ff) = if need_ff {
             let y_target = Self::setpoint(x.setpoints, s.n2) - x.bias;
@@ -796,7 +862,7 @@ impl Mpc {
                         continue;
                     }
                     let cand = fill(c);
-                    let cost = self.cost(npm, th, x, &cand, t_term);
+                    let cost = self.cost_dir(npm, th, x, &cand, t_term, dir);
                     if cost.is_finite() && (best_cost.is_nan() || cost < best_cost) {
                         best = cand;
                         best_cost = cost;
@@ -805,7 +871,7 @@ impl Mpc {
                 best
             }
         };
-        let mut cur = self.normal(npm, th, x, &u, t_term);
+        let mut cur = self.normal(npm, th, x, &u, t_term, dir);
         if !cur.cost.is_finite() {
             let mut f = self.fault(MpcStatus::NonFinite);
             f.t_target = t_target;
@@ -859,7 +925,7 @@ impl Mpc {
                     trial[i] = clip(u[i] + step[i]);
                 }
                 let next = if step.iter().all(|v| v.is_finite()) {
-                    Some(self.normal(npm, th, x, &trial, t_term))
+                    Some(self.normal(npm, th, x, &trial, t_term, dir))
                 } else {
                     None
                 };
@@ -1364,6 +1430,108 @@ mod tests {
     }
 
     #[test]
+    fn monotone_envelope_holds_moves_against_the_direction() {
+        let d = |v: f64| UVec::repeat(v);
+        let mut env = None;
+        // Contracting wire (dir -1), cooling (moved -1): strain may only rise.
+        assert_eq!(
+            monotone_envelope(&mut env, 0.010, d(1.0), -1.0, -1.0).0,
+            0.010
+        );
+        assert_eq!(
+            monotone_envelope(&mut env, 0.012, d(2.0), -1.0, -1.0).0,
+            0.012
+        );
+        let (y, dy) = monotone_envelope(&mut env, 0.011, d(3.0), -1.0, -1.0);
+        assert_eq!((y, dy), (0.012, d(2.0)), "a dip is held");
+        assert_eq!(
+            monotone_envelope(&mut env, 0.013, d(4.0), -1.0, -1.0).0,
+            0.013
+        );
+        // A reversal (heating) restarts it; then falling is the allowed way.
+        assert_eq!(
+            monotone_envelope(&mut env, 0.009, d(5.0), 1.0, -1.0).0,
+            0.009
+        );
+        assert_eq!(
+            monotone_envelope(&mut env, 0.008, d(5.0), 1.0, -1.0).0,
+            0.008
+        );
+        assert_eq!(
+            monotone_envelope(&mut env, 0.0085, d(5.0), 1.0, -1.0).0,
+            0.008
+        );
+        // Off (dir 0) or no temperature change: the model's value.
+        assert_eq!(monotone_envelope(&mut env, 0.02, d(0.0), 1.0, 0.0).0, 0.02);
+        assert_eq!(monotone_envelope(&mut env, 0.03, d(0.0), 0.0, -1.0).0, 0.03);
+    }
+
+    /// The synthetic model with a wrong-way bump on every FOD curve near 80 C: cooling from
+    /// above it first lowers the strain (what identified curves do where the wire lagged).
+    fn dipped() -> Npm {
+        let mut npm = synthetic();
+        for w in npm.fod.weights.iter_mut() {
+            w[1] = -0.5;
+            w[3] = 0.5 * 80.0;
+            w[5] = -0.004;
+        }
+        npm
+    }
+
+    /// The costed predicted strains of a cooling prediction at `u_min` from 84 C.
+    fn cooling_prediction(monotone: bool) -> Vec<f64> {
+        let s = MpcSettings {
+            n1: 1,
+            n2: 60,
+            nu: 1,
+            u_min: 0.0,
+            terminal_weight: 0.0,
+            monotone,
+            ..MpcSettings::default()
+        };
+        let mpc = Mpc::new(s).unwrap();
+        let npm = dipped();
+        let mut mem = npm.init(30.0);
+        npm.step(&mut mem, 110.0);
+        npm.step(&mut mem, 84.0);
+        let sp = [0.02];
+        let x = MpcInput {
+            t: 84.0,
+            memory: &mem,
+            u_prev: 0.0,
+            r: 2.0,
+            bias: 0.0,
+            setpoints: &sp,
+        };
+        let mut out = vec![(0.0, UVec::zeros()); mpc.n_residuals()];
+        let n = mpc.residuals(
+            &npm,
+            &ThermalParams::thesis(),
+            &x,
+            &UVec::zeros(),
+            0.0,
+            &mut out,
+        );
+        out[..s.n2]
+            .iter()
+            .take(n)
+            .map(|(r, _)| 0.02 - r * s.y_scale)
+            .collect()
+    }
+
+    #[test]
+    fn monotone_prediction_never_moves_against_the_wire() {
+        assert_eq!(dipped().major_direction(), -1.0);
+        let falls = |y: &[f64]| y.windows(2).any(|w| w[1] < w[0] - 1e-15);
+        let raw = cooling_prediction(false);
+        assert!(falls(&raw), "the dipped model must dip: {raw:?}");
+        let held = cooling_prediction(true);
+        assert!(!falls(&held), "{held:?}");
+        // Past the dip the model's own (rising) values come back.
+        assert_eq!(held.last(), raw.last());
+    }
+
+    #[test]
     fn default_tracks_steps_up_and_down_across_the_range() {
         let mpc = Mpc::new(MpcSettings::default()).unwrap();
         for k in [1.0, 2.0] {
@@ -1622,6 +1790,8 @@ mod tests {
                             InitialGuess::Best,
                         ][init],
                         terminal_weight: tw,
+                        // Both ways, without another strategy in the tuple.
+                        monotone: tw > 0.5,
                     }
                 },
             )

@@ -378,6 +378,25 @@ impl Npm {
         Memory::new(Branch::Heating, Extremum { t: t0, y: y0 })
     }
 
+    /// The sign of the strain's change with temperature along the major ascending curve, from
+    /// the lowest FOA level to the highest: -1 for a wire that contracts when heated (strain
+    /// falls), +1 otherwise. Every branch of a physical wire moves this way; a local slope of
+    /// the other sign is a fitting artefact.
+    pub fn major_direction(&self) -> f64 {
+        let (lo, hi) = (
+            self.foa.levels[0],
+            self.foa.levels[self.foa.levels.len() - 1],
+        );
+        let mut m = self.init(lo);
+        let y_lo = self.step(&mut m, lo);
+        let y_hi = self.step(&mut m, hi);
+        if y_hi < y_lo {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+
     /// The branch a memory is on, its two curves and its anchor.
     pub fn active(&self, m: &Memory) -> Active {
         let branch = m.branch();
@@ -563,6 +582,22 @@ pub(crate) mod tests {
     fn run_all(npm: &Npm, temps: &[f64]) -> Vec<f64> {
         let mut m = npm.init(temps[0]);
         temps.iter().map(|t| npm.step(&mut m, *t)).collect()
+    }
+
+    #[test]
+    fn major_direction_is_the_sign_of_the_major_loop() {
+        let npm = synthetic();
+        assert_eq!(npm.major_direction(), -1.0);
+        // Negating every output (lw1, lw2, b) mirrors the wire: strain now rises with T.
+        let mut mirrored = npm.clone();
+        for tab in [&mut mirrored.foa, &mut mirrored.fod] {
+            for w in tab.weights.iter_mut() {
+                for i in 4..7 {
+                    w[i] = -w[i];
+                }
+            }
+        }
+        assert_eq!(mirrored.major_direction(), 1.0);
     }
 
     #[test]

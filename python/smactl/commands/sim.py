@@ -92,8 +92,9 @@ def register(sub: Any) -> None:
     p.add_argument("--model", required=True, help="model file (from `smactl identify`)")
     p.add_argument(
         "--controller",
-        choices=[*experiments.CONTROLLERS, "none"],
-        help="anpmpc (default) or pid; none for open-loop-random",
+        choices=[*experiments.CONTROLLERS, experiments.ORACLE, "none"],
+        help="anpmpc (default), pid, or oracle (the physical floor: bang-bang on the simulated "
+        "wire's true strain); none for open-loop-random",
     )
     p.add_argument(
         "--settings", help='controller settings as a JSON patch, e.g. \'{"mpc": {"n2": 10}}\''
