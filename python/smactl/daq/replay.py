@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from smactl.daq.base import ActuatorSample, BridgeSample, DaqError, Sample
 from smactl.runlog import MCAP_MAGIC, RunData, RunLogError
@@ -90,7 +90,7 @@ class ReplayOptions(BaseModel):
         description="The MCAP log to replay (a smactl daemon, sim or demo log); a relative path "
         "is relative to the daemon's working directory"
     )
-    speed: Literal["recorded", "fast"] | PositiveFloat = Field(
+    speed: Literal["recorded", "fast"] | float = Field(
         "fast",
         description='"fast": time advanced by the caller (hardware = false); "recorded": the '
         "recorded times on the wall clock (hardware = true); a number: that many times faster "
@@ -115,6 +115,17 @@ class ReplayOptions(BaseModel):
     @classmethod
     def _log_file(cls, value: Path) -> Path:
         return check_log_file(value)
+
+    @field_validator("speed", mode="plain")
+    @classmethod
+    def _speed(cls, value: Any) -> str | float:
+        # One message for the union (pydantic would report each member's failure apart).
+        if value in ("recorded", "fast"):
+            return str(value)
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            if math.isfinite(value) and value > 0:
+                return float(value)
+        raise ValueError('must be "recorded", "fast" or a finite number > 0 (a speed-up)')
 
 
 @dataclass(frozen=True)
@@ -382,7 +393,7 @@ class ReplayBackend:
             raise DaqError(
                 f"replay: actuator {source!r}{via} is not in {self.path}; the log has "
                 f"{self.log_actuators} (map names with [daq.options] actuators = "
-                f"{{ {name} = \"...\" }})"
+                f'{{ {name} = "..." }})'
             )
         s = a.state
         # Only periods whose state message was logged (a cut log may hold a lone control).
