@@ -1,5 +1,5 @@
-"""`replay`: a recorded MCAP log as the DAQ (SPEC section 5), so that the daemon, `identify`
-or any `ControlLoop` can be exercised end to end on real recorded data.
+"""`replay`: a recorded MCAP log as the DAQ (SPEC section 5), so that the daemon (or any
+`ControlLoop`) can be exercised end to end on real recorded data.
 
 What comes back: per actuator, the recorded measurements of `/sma/NAME/state` (`strain`,
 `current_a`, `voltage_v` and, from a simulated plant, `strain_true`, `temperature_true_c`); per
@@ -17,7 +17,7 @@ resistance V/I the controller uses) are the recording's, not the new commands'.
 Clocks (`speed`):
 
 - `"fast"` (default, `hardware = False`): backend time moves only through `advance(dt)`, as
-  with `sim`; `smactl identify` and a bare `ControlLoop` run it as fast as the CPU allows, and
+  with `sim`; a bare `ControlLoop` runs it as fast as the CPU allows, and
   the daemon (which paces simulated backends in real time too) reads the recording at exactly
   its own periods, deterministically.
 - `"recorded"` (`hardware = True`): samples are released on the monotonic clock at their
