@@ -7,10 +7,12 @@ and replays bit for bit in turn (`smactl replay`)."""
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import subprocess
 import tempfile
 import time
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -567,3 +569,18 @@ def test_replay_backend_at_recorded_speed_to_the_end(tmp_path, runtime_dir, mode
     r = _replay_cli(new_log)
     assert r.returncode == 0 and "bit for bit" in r.stdout, r.stdout + r.stderr
     assert 'backend = "replay"' in log.attachments["config.toml"].decode()
+
+
+def test_the_documented_example_config_is_valid(synthetic):
+    """The `[daq.options]` of docs/replay.md, with its log path pointed at a real log."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "replay.md").read_text()
+    section = doc.split("## The `replay` DAQ backend", 1)[1]
+    block = re.search(r"```toml\n(.*?)```", section, re.S)
+    assert block is not None
+    data = tomllib.loads(block.group(1))
+    assert data["daq"]["backend"] == "replay"
+    opts = dict(data["daq"]["options"], log=str(synthetic[0]))
+    assert validate_options(ReplayBackend, opts) == []
+    b = create_backend("replay", opts)
+    b.open(["wire1"], ["shaft"])
+    assert "wire1" in b.read().actuators
