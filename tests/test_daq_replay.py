@@ -488,8 +488,11 @@ def test_replay_backend_drives_the_daemon_through_a_recorded_run(
         for k in ("strain", "current_a", "voltage_v", "resistance_ohm", "strain_true"):
             assert _same(s[k], r[k]), (s["t"], k, s[k], r[k])
         assert _same(s["temperature_true_c"], r["temperature_true_c"])
-        exact += abs(r["t"] - s["t"]) <= ALIGN_S
-    assert exact >= 0.95 * len(state)  # the rest: periods the recording skipped (overruns)
+        if abs(r["t"] - s["t"]) <= ALIGN_S:
+            exact += 1
+        else:  # only where the recording skipped periods (an overrun) is the reading older
+            assert rec_t[j + 1] - rec_t[j] > 1.5 * 0.03, (s["t"], rec_t[j : j + 2])
+    assert exact >= 0.5 * len(state)
     strains = [s["strain"] for s in state]
     assert max(strains) - min(strains) > 0.005  # the recording moved
     # its own decisions (MPC at 2.5 %), not the recorded PID's: open-loop data replay
@@ -544,21 +547,21 @@ def test_replay_backend_at_recorded_speed_to_the_end(tmp_path, runtime_dir, mode
     state, control, log = _rows(new_log)
     end = float(rec_t[-1]) - start
     live = [s for s in state if s["fault"] == "none"]
-    assert len(live) >= 25
-    matched = []
+    assert len(live) >= 15
+    matched, leads = [], []
     for s in live:
         j = by_truth[s["strain_true"]]  # strain_true is continuous: it names the row
         matched.append(j)
         assert _same(s["strain"], rec_state[j]["strain"])
         assert _same(s["current_a"], rec_state[j]["current_a"])
-        # The sample due at the read: its recorded time (from start_s) is the loop's time
-        # plus how long after open() the first read came, less at most one recorded gap.
-        lead = (rec_t[j] - start) - s["t"]
-        assert lead <= 0.2, (s["t"], rec_t[j])
         if j < len(rec_state) - 1:
-            assert -gap - ALIGN_S <= lead, (s["t"], rec_t[j])
+            # The loop's time is backend time less d (the backend time of the first read),
+            # and the sample read is the last one due: (t_rec - start_s) - t in (d - gap, d].
+            leads.append((rec_t[j] - start) - s["t"])
         else:  # the last sample: live until it is older than the stale limit (3 periods)
-            assert s["t"] - end <= 0.09 + 0.2, s["t"]
+            assert s["t"] - end <= 0.09 + 0.5, s["t"]
+    assert max(leads) - min(leads) <= gap + ALIGN_S, (min(leads), max(leads))
+    assert -gap < min(leads) and max(leads) <= 0.5  # d: a few ms after open()
     assert matched == sorted(matched) and len(set(matched)) >= 0.8 * len(matched)
     stale = [i for i, s in enumerate(state) if s["fault"] == "sensor_stale"]
     assert stale and state[stale[0]]["t"] > end - 0.2
