@@ -65,7 +65,14 @@ SAMPLES = {
     },
     "/events": {"t": 0.0, "level": "info", "code": "start", "message": "hi", "actuator": None},
     "/commands": {"t": 0.0, "request": '{"cmd":"status"}', "accepted": True, "reason": None},
-    "/sensor/shaft/force": {"t": 0.0, "fx_n": 0.1, "fy_n": -0.2, "volts": [0.1, 0.2, 0.3, 0.4]},
+    "/sensor/shaft/force": {
+        "t": 0.0,
+        "fx_n": 0.1,
+        "fy_n": -0.2,
+        "strain": [1e-5, None, 2e-5, -1e-5],
+        "drift_compensated": True,
+        "volts": [0.1, 0.2, 0.3, 0.4],
+    },
 }
 
 

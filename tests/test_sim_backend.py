@@ -110,8 +110,8 @@ def test_errors_are_daq_errors_with_reasons():
         b.open(["a"])
     with pytest.raises(DaqError, match="not opened"):
         SimBackend(plants={"ghost": {}}).open(["a"])
-    with pytest.raises(DaqError, match="sensor"):
-        SimBackend().open(["a"], ["shaft"])
+    with pytest.raises(DaqError, match="not opened"):
+        SimBackend(sensors={"ghost": {}}).open(["a"], ["shaft"])
     b = SimBackend()
     with pytest.raises(DaqError, match="not open"):
         b.read()

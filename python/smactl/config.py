@@ -356,8 +356,17 @@ class SensorConfig(_Section):
     )
     calibration: PathValue | None = Field(
         None,
-        description="Calibration file (JSON: gauge factor, the 2 x 4 matrix T of (3.11), "
-        "no-load offsets). Unset: bridge voltages are logged, no forces.",
+        description="Calibration file (JSON, from `smactl sensor calibrate`: the bridges, the "
+        "2 x 4 matrix T of (3.11), the no-load offsets, optionally the warm-up drift model); "
+        "read and checked at start and on every reload. Unset: the bridge voltages are logged, "
+        "forces and strains null.",
+    )
+    switched_on_s: Number = Field(
+        0.0,
+        ge=0.0,
+        description="How long the bridge excitation had been on when the DAQ was opened (s): "
+        "the drift model's thermal state at start (0: switched on with the daemon, a cold "
+        "start; the sim backend's shaft option t_on_s is the same quantity).",
     )
 
     @field_validator("name")

@@ -39,6 +39,13 @@ their own: `mpc.preset` chooses the whole controller preset (`"default"` or `"th
 `max(temp_max_c - 20, (temp_max_c + ambient) / 2)`) and the period.
 
 Model: `[actuator] model`, or the package's built-in model `smactl/data/default_model.json`.
+
+Sensor channels (`[[sensor]]`): each calibration file is read and checked at start (and by
+`smactl config check`), attached to the log as `calibration/NAME.json`, and its chain
+(`smactl.sensing.channel.SensorChannel` over the Rust `SensorChain`) built once. Every bridge
+sample of a period is stepped through it and published on `/sensor/NAME/force`. A reload
+re-reads the files: a changed file replaces the chain (the thermal state follows the clock), a
+bad one refuses the reload and keeps the old config, as a bad actuator model does.
 """
 
 from __future__ import annotations
@@ -80,6 +87,8 @@ from smactl.mcaplog import LogAttachment, McapLogger, run_log_path, run_metadata
 from smactl.model import ModelError, parse_model
 from smactl.notify import Notifier
 from smactl.runner import ActuatorSpec, ControlLoop
+from smactl.sensing.channel import SensorChannel
+from smactl.sensing.files import CalibrationFile, CalibrationFileError, loads_calibration
 from smactl.trajectory import Trajectory
 
 #: The built-in model's file name in `smactl/data/`.
@@ -201,11 +210,67 @@ def prepare(config: Config) -> list[PreparedActuator]:
     return out
 
 
+@dataclass(frozen=True)
+class PreparedSensor:
+    """One sensor channel ready for the loop: its parsed calibration (None: not calibrated) and
+    the file's bytes (attached to the log)."""
+
+    name: str
+    switched_on_s: float
+    calibration: CalibrationFile | None = None
+    data: bytes | None = None
+    source: str | None = None
+
+
+def prepare_sensors(config: Config) -> list[PreparedSensor]:
+    """Every sensor channel's calibration file, read and validated; `ConfigError` lists every
+    problem with the key `sensor[i].calibration` and the file's own key and reason."""
+    problems: list[Problem] = []
+    out: list[PreparedSensor] = []
+    for i, sen in enumerate(config.sensor):
+        if sen.calibration is None:
+            out.append(PreparedSensor(sen.name, sen.switched_on_s))
+            continue
+        path = sen.calibration
+        try:
+            raw = Path(path).read_bytes()
+            cal = loads_calibration(raw.decode("utf-8"), str(path))
+            cal.chain()  # the core's own checks (bridges, T, drift model)
+        except (OSError, UnicodeDecodeError, CalibrationFileError, _core.SmactlError) as err:
+            problems.append(
+                Problem(f"sensor[{i}].calibration", str(path), f"{err} (sensor {sen.name!r})")
+            )
+            continue
+        out.append(PreparedSensor(sen.name, sen.switched_on_s, cal, raw, str(path)))
+    if problems:
+        raise ConfigError(problems, config.source)
+    return out
+
+
+def prepare_all(config: Config) -> tuple[list[PreparedActuator], list[PreparedSensor]]:
+    """`prepare` and `prepare_sensors` together: one `ConfigError` with the problems of both."""
+    problems: list[Problem] = []
+    actuators: list[PreparedActuator] = []
+    sensors: list[PreparedSensor] = []
+    try:
+        actuators = prepare(config)
+    except ConfigError as err:
+        problems += err.problems
+    try:
+        sensors = prepare_sensors(config)
+    except ConfigError as err:
+        problems += err.problems
+    if problems:
+        raise ConfigError(problems, config.source)
+    return actuators, sensors
+
+
 def check(path: str | os.PathLike[str]) -> tuple[Config, list[PreparedActuator]]:
-    """`smactl config check`: the config's checks, the backend's, and every actuator's model and
-    controller settings (`ConfigError` with every problem)."""
+    """`smactl config check`: the config's checks, the backend's, every actuator's model and
+    controller settings and every sensor's calibration file (`ConfigError` with every
+    problem)."""
     config = check_config(path)
-    return config, prepare(config)
+    return config, prepare_all(config)[0]
 
 
 def restart_needed(old: Config, new: Config) -> list[str]:
@@ -219,8 +284,11 @@ def restart_needed(old: Config, new: Config) -> list[str]:
         out.append("[daq] changed")
     if old.actuator_names() != new.actuator_names():
         out.append(f"actuators changed ({old.actuator_names()} -> {new.actuator_names()})")
-    if old.sensor != new.sensor:
-        out.append("[[sensor]] changed")
+    # A sensor's calibration file is re-read on reload; anything else about them needs a restart.
+    a = [s.model_dump(exclude={"calibration"}) for s in old.sensor]
+    b = [s.model_dump(exclude={"calibration"}) for s in new.sensor]
+    if a != b:
+        out.append("[[sensor]] changed (other than its calibration file)")
     return out
 
 
@@ -289,6 +357,7 @@ class _Reload:
     prepared: list[PreparedActuator]
     error: str | None
     problems: int = 0
+    sensors: list[PreparedSensor] = field(default_factory=list)
 
 
 # -- the daemon ---------------------------------------------------------------------------------
@@ -318,6 +387,8 @@ class Daemon:
         self.notify = Notifier(env)
         self.config: Config | None = None
         self.prepared: list[PreparedActuator] = []
+        self.sensors: list[PreparedSensor] = []
+        self.channels: dict[str, SensorChannel] = {}
         self.backend: DaqBackend | None = None
         self.log: McapLogger | None = None
         self.server: ControlServer | None = None
@@ -415,8 +486,8 @@ class Daemon:
         config = load_config(self.path, self.env)
         if not config.actuator:
             raise DaemonError(f"{self.path}: smactl run needs at least one [[actuator]]")
-        prepared = prepare(config)
-        self.config, self.prepared = config, prepared
+        prepared, sensors = prepare_all(config)
+        self.config, self.prepared, self.sensors = config, prepared, sensors
         try:
             backend = create_backend(config.daq.backend, config.daq.options)
         except PluginError as err:
@@ -427,6 +498,11 @@ class Daemon:
         attachments += [
             LogAttachment(f"model/{p.spec.name}.json", p.model_bytes, "application/json")
             for p in prepared
+        ]
+        attachments += [
+            LogAttachment(f"calibration/{s.name}.json", s.data, "application/json")
+            for s in sensors
+            if s.data is not None
         ]
         assert config.daemon.log_dir is not None
         try:
@@ -439,6 +515,8 @@ class Daemon:
                     pid=os.getpid(),
                     period_s=config.daemon.period_s,
                     actuators=",".join(config.actuator_names()),
+                    sensors=",".join(config.sensor_names()) or None,
+                    **{f"sensor.{s.name}.switched_on_s": repr(s.switched_on_s) for s in sensors},
                 ),
                 attachments=attachments,
                 queue_size=config.daemon.log_queue,
@@ -467,6 +545,9 @@ class Daemon:
                 backend.close()
             raise DaemonError(f"cannot open the DAQ ({describe(backend)}): {err}") from err
         self.backend = backend
+        self.channels = {
+            s.name: SensorChannel(s.name, s.calibration, s.switched_on_s) for s in sensors
+        }
         self.loop = ControlLoop(
             backend,
             [p.spec for p in prepared],
@@ -478,13 +559,15 @@ class Daemon:
             if act.setpoint is not None:
                 self.loop.set_setpoint(act.name, act.setpoint)
         models = ", ".join(f"{p.spec.name}: {p.model_source}" for p in prepared)
+        cals = ", ".join(f"{s.name}: {s.source or 'none'}" for s in sensors)
         self.log.event(
             0.0,
             "info",
             "started",
             f"smactl {run_metadata(config.daq.backend)['smactl_version']} on "
             f"{describe(backend)} ({'hardware' if backend.hardware else 'simulated, paced'}), "
-            f"period {config.daemon.period_s} s; models: {models}",
+            f"period {config.daemon.period_s} s; models: {models}"
+            + (f"; calibrations: {cals}" if sensors else ""),
             None,
         )
 
@@ -762,6 +845,7 @@ class Daemon:
                 self.loop.set_open_loop(name, value)
 
     def _log_sensors(self) -> None:
+        """Every bridge sample of this period through its channel's chain, to the log."""
         assert self.loop and self.log
         sample = self.loop.last_sample
         if sample is None or not sample.sensors:
@@ -769,18 +853,12 @@ class Daemon:
         t = self.loop.t_last
         offset = self.loop.t0 or 0.0
         for name, samples in sample.sensors.items():
+            channel = self.channels.get(name)
+            if channel is None:  # a backend reporting a channel nobody configured
+                continue
+            topic = f"/sensor/{name}/force"
             for b in samples:
-                # No calibration is applied yet: the voltages, forces null (docs/daemon.md).
-                self.log.log(
-                    f"/sensor/{name}/force",
-                    {
-                        "t": b.t - offset if math.isfinite(b.t) else t,
-                        "fx_n": math.nan,
-                        "fy_n": math.nan,
-                        "f_n": math.nan,
-                        "volts": list(b.volts),
-                    },
-                )
+                self.log.log(topic, channel.step(b, offset, t))
 
     # -- reload -----------------------------------------------------------------------------
 
@@ -809,7 +887,8 @@ class Daemon:
                     [Problem("<reload>", None, f"{c}: needs a restart") for c in changed],
                     self.path,
                 )
-            result = _Reload(new, prepare(new), None)
+            prepared, sensors = prepare_all(new)
+            result = _Reload(new, prepared, None, sensors=sensors)
         except ConfigError as err:
             result = _Reload(None, [], _one_line(str(err)), len(err.problems))
         except Exception as err:  # anything else while reading: still keep the old config
@@ -850,13 +929,48 @@ class Daemon:
                     LogAttachment(f"model/{p.spec.name}.json", p.model_bytes, "application/json"),
                     t,
                 )
+        recalibrated = self._reload_sensors(r.sensors, t)
         self._recheck_references()
         msg = f"config reloaded from {self.path}; rebuilt: {', '.join(rebuilt) or 'none'}"
+        if recalibrated:
+            msg += f"; new calibration: {', '.join(recalibrated)}"
         if failed:
             msg += f"; kept the old controller of {'; '.join(failed)}"
         loop.event("info", "config_reloaded", msg, None)
         self._reload_info.update(ok=True, message=msg)
         self.notify.ready(f"reloaded; {self._status_line()}")
+
+    def _reload_sensors(self, sensors: list[PreparedSensor], t: float) -> list[str]:
+        """Swaps in the calibrations that changed (file bytes or path); returns their names."""
+        assert self.log
+        old = {s.name: s for s in self.sensors}
+        changed = []
+        for s in sensors:
+            before = old.get(s.name)
+            if before is not None and (before.data, before.source) == (s.data, s.source):
+                continue
+            channel = self.channels.get(s.name)
+            if channel is not None:
+                channel.replace_calibration(s.calibration)
+            if s.data is not None:
+                self.log.attach(
+                    LogAttachment(f"calibration/{s.name}.json", s.data, "application/json"), t
+                )
+            self.log.log(
+                "/events",
+                {
+                    "t": t,
+                    "level": "info",
+                    "code": "calibration_loaded",
+                    "message": f"sensor {s.name!r}: calibration {s.source or 'none'} "
+                    f"(drift compensated: {channel is not None and channel.drift_compensated})",
+                    "actuator": None,
+                    "sensor": s.name,
+                },
+            )
+            changed.append(s.name)
+        self.sensors = list(sensors)
+        return changed
 
     def _recheck_references(self) -> None:
         """After a reload: a setpoint or trajectory now outside its range goes; the actuator
@@ -928,6 +1042,16 @@ class Daemon:
             "daq": {"ok": loop.daq_ok, "errors": loop.daq_errors, "error": loop.daq_error},
             "reload": dict(self._reload_info),
         }
+        if self.channels:
+            status["sensors"] = {
+                name: {
+                    "calibration": next((s.source for s in self.sensors if s.name == name), None),
+                    "drift_compensated": ch.drift_compensated,
+                    "samples": ch.samples,
+                    "bad_samples": ch.bad_samples,
+                }
+                for name, ch in self.channels.items()
+            }
         diagnostics = getattr(self.backend, "diagnostics", None)
         if callable(diagnostics):
             with contextlib.suppress(Exception):

@@ -151,19 +151,31 @@ COMMAND = _schema(
 )
 SENSOR_FORCE = _schema(
     "smactl.SensorForce",
-    "Force from a Nitinol sensor channel ((3.11): F = T dV).",
+    "One bridge sample of a Nitinol force-sensor channel: strains (3.6) and the lateral tip force "
+    "(3.11), F = T (V - offsets - drift). Forces and strains are null without a calibration.",
     {
         "t": _T,
-        "fx_n": _number("lateral force x, N"),
-        "fy_n": _number("lateral force y, N"),
-        "f_n": _number("magnitude of the lateral force, N"),
+        "fx_n": _number("lateral tip force along x, N"),
+        "fy_n": _number("lateral tip force along y, N"),
+        "strain": {
+            "type": "array",
+            "items": {"type": "number"},
+            "description": "strain of each bridge [x1, x2, y1, y2] by (3.6), relative to no "
+            "load, fraction (null: not computable)",
+        },
+        "drift_compensated": {
+            "type": "boolean",
+            "description": "the calibration's warm-up drift model was subtracted",
+        },
         "volts": {
             "type": "array",
             "items": {"type": "number"},
-            "description": "the four half-bridge voltages, V",
+            "description": "the four half-bridge voltages as read [x1, x2, y1, y2], V",
         },
+        "reference_fx_n": _number("reference F/T sensor, x, N (when the DAQ has one)"),
+        "reference_fy_n": _number("reference F/T sensor, y, N (when the DAQ has one)"),
     },
-    ["t", "fx_n", "fy_n"],
+    ["t", "fx_n", "fy_n", "strain", "drift_compensated"],
 )
 
 #: Topic patterns and their schemas, exactly the SPEC's table.

@@ -10,9 +10,14 @@ schedule. Two clocks:
   `read()` and `command()` first integrates the time elapsed since the last one at the current
   then in force, so the daemon paces it like hardware.
 
-The backend simulates actuators only; sensor channels need a sensing backend. A non-finite
-command reaches the plant, which treats it as 0 A and flags it; the flags are counted in
-`input_faults`.
+Sensor channels are simulated sensorized shafts (`smactl.sensing.shaft.ShaftSimulator`, thesis
+section 3.3): one per `[[sensor]]`, each with its own shaft parameters, seed, scripted tip load
+and warm-up state (`SensorPlantConfig`). Their bridge samples are produced at the shaft's rate
+(250 Hz) on the same clock as the plants, in both modes, and `read()` returns every sample since
+the previous read. The samples carry the reference F/T sensor's force (`reference_n`).
+
+A non-finite command reaches the plant, which treats it as 0 A and flags it; the flags are
+counted in `input_faults`.
 """
 
 from __future__ import annotations
@@ -20,14 +25,19 @@ from __future__ import annotations
 import math
 import time
 import zlib
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from smactl._core import Plant, SmactlError
-from smactl.daq.base import ActuatorSample, DaqError, Sample
+from smactl.daq.base import ActuatorSample, BridgeSample, DaqError, Sample
+
+if TYPE_CHECKING:
+    from smactl.sensing.shaft import Loads, ShaftSimulator
 
 _SEED_MIX = 0x9E3779B97F4A7C15
 _U64 = (1 << 64) - 1
@@ -86,6 +96,87 @@ class SimPlantOptions(BaseModel):
     )
 
 
+#: The scripted tip loads of a simulated shaft, besides a constant `[fx_n, fy_n]`.
+SENSOR_LOADS = ("none", "random_hand", "hung_weights")
+
+
+@dataclass(frozen=True)
+class SensorPlantConfig:
+    """How to build one sensor channel's simulated shaft.
+
+    `params` overrides single fields of `ShaftParams` (lists for its tuple fields); `seed` draws
+    this power-up's noise (default: derived from the backend's seed and the sensor's name);
+    `load` is the tip load: `"none"`, `"random_hand"` (band-limited hand forces of `rms_n` per
+    axis, new every 60 s), `"hung_weights"` (`masses_kg` hung in turn along `direction_deg`,
+    repeated), or a constant `(fx_n, fy_n)`; it acts `lever_m` distal to the tip reference
+    (the moment the sections see, which (3.5) cancels) and starts `load_start_s` after
+    `open()` (no load before). `t_on_s`: how long the bridge excitation had been on at `open()`
+    (0: a cold switch-on, the Joule-heating warm-up drift starts then; 1200: warm).
+    """
+
+    params: Mapping[str, Any] | None = None
+    seed: int | None = None
+    load: str | tuple[float, float] = "none"
+    lever_m: float = 0.0
+    load_start_s: float = 0.0
+    rms_n: float = 0.8
+    masses_kg: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
+    direction_deg: float = -90.0
+    t_on_s: float = 0.0
+
+    @classmethod
+    def from_mapping(cls, name: str, m: Mapping[str, Any]) -> SensorPlantConfig:
+        """From a plain mapping (a config file table); unknown keys are errors."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(m) - known)
+        if unknown:
+            raise DaqError(
+                f"sim: sensor '{name}': unknown shaft setting(s) {unknown}, "
+                f"expected some of {sorted(known)}"
+            )
+        load = m.get("load", "none")
+        if not isinstance(load, str):
+            load = tuple(float(x) for x in load)
+        d = cls()
+        return cls(
+            params=dict(m["params"]) if m.get("params") is not None else None,
+            seed=int(m["seed"]) if m.get("seed") is not None else None,
+            load=load,  # type: ignore[arg-type]
+            lever_m=float(m.get("lever_m", d.lever_m)),
+            load_start_s=float(m.get("load_start_s", d.load_start_s)),
+            rms_n=float(m.get("rms_n", d.rms_n)),
+            masses_kg=tuple(float(x) for x in m.get("masses_kg", d.masses_kg)),
+            direction_deg=float(m.get("direction_deg", d.direction_deg)),
+            t_on_s=float(m.get("t_on_s", d.t_on_s)),
+        )
+
+
+class SimSensorOptions(BaseModel):
+    """One sensor channel's simulated shaft in `[daq.options.sensors.NAME]` (see
+    `SensorPlantConfig`)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    params: dict[str, float | int | list[float]] | None = Field(
+        None, description="ShaftParams fields overriding the defaults (docs/sensing.md)"
+    )
+    seed: int | None = Field(None, ge=0, lt=1 << 64, description="Noise seed of this shaft")
+    load: Literal["none", "random_hand", "hung_weights"] | tuple[float, float] = Field(
+        "none", description='"none", "random_hand", "hung_weights" or a constant [fx_n, fy_n]'
+    )
+    lever_m: float = Field(0.0, description="Point of action distal to the tip reference, m")
+    load_start_s: float = Field(0.0, ge=0.0, description="The load starts this long after open")
+    rms_n: float = Field(0.8, ge=0.0, description="random_hand: RMS force per axis, N")
+    masses_kg: list[float] = Field(
+        default_factory=lambda: [0.0, 0.05, 0.1, 0.2],
+        description="hung_weights: the masses, hung in turn (3.5 s each)",
+    )
+    direction_deg: float = Field(-90.0, description="hung_weights: direction of gravity")
+    t_on_s: float = Field(
+        0.0, ge=0.0, description="Excitation already on this long at open (0: cold switch-on)"
+    )
+
+
 class SimOptions(BaseModel):
     """`[daq.options]` of the `sim` backend."""
 
@@ -93,6 +184,13 @@ class SimOptions(BaseModel):
 
     plants: dict[str, SimPlantOptions] = Field(
         default_factory=dict, description="Actuator name -> its plant"
+    )
+    sensors: dict[str, SimSensorOptions] = Field(
+        default_factory=dict,
+        description="Sensor name -> its simulated shaft (unlisted sensors: defaults, no load)",
+    )
+    max_bridge_samples: int = Field(
+        4096, ge=1, description="Bridge samples kept per sensor between reads (oldest dropped)"
     )
     seed: int = Field(0, ge=0, lt=1 << 64, description="Seed the actuators' seeds derive from")
     realtime: bool = Field(False, description="Follow the wall clock (hardware = true)")
@@ -105,6 +203,72 @@ class _Actuator:
     command_a: float = 0.0
     last: dict[str, Any] = field(default_factory=dict)
     input_faults: int = 0
+
+
+class _LoadScript:
+    """The tip loads of a shaft, sample by sample: a script repeated (or renewed) forever."""
+
+    def __init__(self, cfg: SensorPlantConfig, sample_hz: float, seed: int) -> None:
+        from smactl.sensing import shaft
+
+        self._shaft = shaft
+        self.cfg, self.fs = cfg, sample_hz
+        self.rng = np.random.default_rng([seed, 0x5EED])
+        self.k = 0  # samples taken so far
+        self.lead = round(cfg.load_start_s * sample_hz)
+        self.block = self._next_block()
+        self.pos = 0
+
+    def _next_block(self) -> Loads:
+        sh, c, fs = self._shaft, self.cfg, self.fs
+        if isinstance(c.load, tuple):
+            out = sh.no_load(1.0, fs)
+            out.force_n[:] = c.load
+            out.applied_n[:] = c.load
+            out.phase[:] = "constant"
+        elif c.load == "random_hand":
+            out = sh.random_hand(60.0, self.rng, fs, rms_n=c.rms_n, lever_m=(0.0, 0.0))
+        elif c.load == "hung_weights":
+            o = sh.TipOrientation(c.direction_deg, 0.0)
+            out = sh.hung_weights(c.masses_kg, [o], fs, rng=self.rng)
+        else:
+            out = sh.no_load(1.0, fs)
+        out.moment_nm = c.lever_m * out.force_n + (
+            out.moment_nm if c.load == "random_hand" else 0.0
+        )
+        return out
+
+    def take(self, n: int) -> Loads:
+        """The loads of the next `n` samples."""
+        sh = self._shaft
+        parts = []
+        if self.k < self.lead:
+            m = min(n, self.lead - self.k)
+            parts.append(sh.no_load(m / self.fs, self.fs))
+            self.k += m
+            n -= m
+        while n > 0:
+            m = min(n, len(self.block) - self.pos)
+            parts.append(_rows(self.block, self.pos, self.pos + m))
+            self.pos += m
+            self.k += m
+            n -= m
+            if self.pos >= len(self.block):
+                self.block, self.pos = self._next_block(), 0
+        return sh.Loads.concat(parts) if parts else sh.no_load(0.0, self.fs)
+
+
+def _rows(loads: Loads, a: int, b: int) -> Loads:
+    return type(loads)(*(getattr(loads, f)[a:b] for f in type(loads).__dataclass_fields__))
+
+
+@dataclass
+class _Sensor:
+    shaft: ShaftSimulator
+    script: _LoadScript
+    pending: deque[BridgeSample]
+    produced: int = 0
+    dropped: int = 0
 
 
 class SimBackend:
@@ -124,6 +288,8 @@ class SimBackend:
         seed: int = 0,
         realtime: bool = False,
         default: PlantConfig | Mapping[str, Any] | None = None,
+        sensors: Mapping[str, SensorPlantConfig | Mapping[str, Any]] | None = None,
+        max_bridge_samples: int = 4096,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.hardware = bool(realtime)
@@ -138,22 +304,25 @@ class SimBackend:
             self._default = default
         else:
             self._default = PlantConfig.from_mapping("default", default)
+        self._sensor_configs: dict[str, SensorPlantConfig] = {
+            name: c if isinstance(c, SensorPlantConfig) else SensorPlantConfig.from_mapping(name, c)
+            for name, c in (sensors or {}).items()
+        }
+        self.max_bridge_samples = int(max_bridge_samples)
         self._clock = clock
         self._t0 = 0.0
         self._t = 0.0
         self._actuators: dict[str, _Actuator] = {}
+        self._sensors: dict[str, _Sensor] = {}
         self._state = "new"
 
     # ---- DaqBackend ---------------------------------------------------------------------
 
     def open(self, actuators: Sequence[str], sensors: Sequence[str] = ()) -> None:
-        """Builds one plant per actuator; sensor channels are not simulated here."""
+        """Builds one plant per actuator and one simulated shaft per sensor channel."""
         if self._state != "new":
             raise DaqError(f"sim: open() called on a backend that is {self._state}")
-        if sensors:
-            raise DaqError(
-                f"sim: the backend simulates actuators only, not sensor channels {list(sensors)}"
-            )
+        self._open_sensors(list(sensors))
         names = list(actuators)
         if len(set(names)) != len(names):
             raise DaqError(f"sim: duplicate actuator names in {names}")
@@ -191,9 +360,14 @@ class SimBackend:
         self._check_open()
         if self.hardware:
             self._catch_up()
+        sensors: dict[str, list[BridgeSample]] = {}
+        for name, sen in self._sensors.items():
+            sensors[name] = list(sen.pending)
+            sen.pending.clear()
         return Sample(
             t=self._t,
             actuators={name: _to_sample(a.last) for name, a in self._actuators.items()},
+            sensors=sensors,
         )
 
     def command(self, currents: Mapping[str, float]) -> None:
@@ -248,13 +422,34 @@ class SimBackend:
         except KeyError:
             raise DaqError(f"sim: no actuator '{name}'") from None
 
+    def shaft(self, name: str) -> ShaftSimulator:
+        """The simulated shaft behind sensor channel `name`."""
+        try:
+            return self._sensors[name].shaft
+        except KeyError:
+            raise DaqError(f"sim: no sensor '{name}'") from None
+
+    def sensor_seed(self, name: str) -> int:
+        """The seed a sensor's shaft gets when its settings name none (as `actuator_seed`, with
+        the prefix `sensor:` so that an actuator and a sensor of one name differ)."""
+        return self.actuator_seed("sensor:" + name)
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Per sensor channel: bridge samples produced and dropped (buffer full between reads)."""
+        return {
+            "sensors": {
+                n: {"produced": s.produced, "dropped": s.dropped} for n, s in self._sensors.items()
+            }
+        }
+
     @property
     def input_faults(self) -> dict[str, int]:
         """Per actuator, how many plant steps had an unusable command (e.g. nan, taken as 0 A)."""
         return {name: a.input_faults for name, a in self._actuators.items()}
 
     def snapshot(self) -> dict[str, Any]:
-        """Every plant's state, commands and the backend time (restorable bit for bit)."""
+        """Every plant's state, commands and the backend time (restorable bit for bit); the
+        simulated shafts are not part of it."""
         return {
             "t": self._t,
             "plants": {name: a.plant.snapshot() for name, a in self._actuators.items()},
@@ -283,6 +478,57 @@ class SimBackend:
 
     # ---- internals ------------------------------------------------------------------------
 
+    def _open_sensors(self, names: list[str]) -> None:
+        if len(set(names)) != len(names):
+            raise DaqError(f"sim: duplicate sensor names in {names}")
+        stray = sorted(set(self._sensor_configs) - set(names))
+        if stray:
+            raise DaqError(f"sim: shaft settings for sensors that are not opened: {stray}")
+        if not names:
+            return
+        from smactl.sensing.shaft import ShaftParams, ShaftSimulator, with_changes
+
+        for name in names:
+            cfg = self._sensor_configs.get(name, SensorPlantConfig())
+            if isinstance(cfg.load, str) and cfg.load not in SENSOR_LOADS:
+                raise DaqError(
+                    f"sim: sensor '{name}': load must be one of {list(SENSOR_LOADS)} or "
+                    f"[fx_n, fy_n], got {cfg.load!r}"
+                )
+            if isinstance(cfg.load, tuple) and len(cfg.load) != 2:
+                raise DaqError(f"sim: sensor '{name}': a constant load is [fx_n, fy_n]")
+            try:
+                changes = {
+                    k: tuple(v) if isinstance(v, list | tuple) else v
+                    for k, v in (cfg.params or {}).items()
+                }
+                params = with_changes(ShaftParams(), **changes)
+            except (TypeError, ValueError) as e:
+                raise DaqError(f"sim: sensor '{name}': params: {e}") from e
+            seed = cfg.seed if cfg.seed is not None else self.sensor_seed(name)
+            sim = ShaftSimulator(params, seed=seed, t_on_s=cfg.t_on_s)
+            self._sensors[name] = _Sensor(
+                sim,
+                _LoadScript(cfg, params.sample_hz, seed),
+                deque(maxlen=self.max_bridge_samples),
+            )
+
+    def _step_sensors(self, t: float) -> None:
+        """Produces every shaft sample due by backend time `t` (sample k at k / sample_hz)."""
+        from smactl.sensing.shaft import bridge_samples
+
+        for sen in self._sensors.values():
+            due = math.floor(t * sen.shaft.p.sample_hz + 1e-9)
+            n = due - sen.produced
+            if n <= 0:
+                continue
+            out = sen.shaft.advance(sen.script.take(n))
+            sen.produced = due
+            over = len(sen.pending) + n - self.max_bridge_samples
+            if over > 0:
+                sen.dropped += over
+            sen.pending.extend(bridge_samples(out))
+
     def _check_open(self) -> None:
         if self._state != "open":
             raise DaqError(f"sim: backend is {self._state}, not open")
@@ -296,6 +542,7 @@ class SimBackend:
         # Long gaps (a paused process) are integrated in 1 s pieces, well below the plant's
         # per-call limit.
         remaining = dt
+        t = self._t
         while True:
             piece = min(remaining, 1.0)
             for a in self._actuators.values():
@@ -304,6 +551,9 @@ class SimBackend:
                     a.input_faults += 1
                 a.last = s
             remaining -= piece
+            t = self._t + dt - max(remaining, 0.0)
+            if self._sensors:
+                self._step_sensors(t)
             if remaining <= 0.0:
                 break
         self._t += dt
