@@ -420,10 +420,16 @@ def t_error_z(fit: CalibrationFit, t_true: Array) -> tuple[Array, float]:
 # ---- assessment (3.4.3) --------------------------------------------------------------------
 
 
-def force_errors(cal: _core.Calibration, volts: Array, reference_n: Array) -> dict[str, Any]:
-    """Measured against reference force, per axis: RMS, bias, largest error, R^2."""
+def force_errors(
+    cal: _core.Calibration, volts: Array, reference_n: Array, measured_n: Array | None = None
+) -> dict[str, Any]:
+    """Measured against reference force, per axis: RMS, bias, largest error, R^2. The measured
+    force is `cal` applied to `volts`, or `measured_n` when given (e.g. the forces a daemon
+    published, drift compensated)."""
     ok = np.isfinite(volts).all(axis=1) & np.isfinite(reference_n).all(axis=1)
-    fm = cal.apply_batch(volts[ok])
+    if measured_n is not None:
+        ok &= np.isfinite(measured_n).all(axis=1)
+    fm = cal.apply_batch(volts[ok]) if measured_n is None else measured_n[ok]
     e = fm - reference_n[ok]
     ss = ((reference_n[ok] - reference_n[ok].mean(axis=0)) ** 2).sum(axis=0)
     return {

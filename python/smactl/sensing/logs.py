@@ -10,7 +10,15 @@ channel's name, e.g. `shaft`):
   `weights`), `orientation` (tip orientation index, -1: none), `mass_kg`, `settled` (the load
   is steady);
 - `/sensor/ID/stretch`: `t`, `strain`, `resistance_ohm`, `cycle` (-1: the holds before and after);
-- `/sensor/ID/force`: `t`, `fx_n`, `fy_n`, `strain` (4, by (3.6)), `drift_compensated`.
+- `/sensor/ID/force`: `t`, `fx_n`, `fy_n`, `strain` (4, by (3.6)), `drift_compensated`; the
+  daemon's messages also carry `volts` and, with a reference F/T sensor, `reference_fx_n`,
+  `reference_fy_n` (`smactl.mcaplog.SENSOR_FORCE`).
+
+A daemon log (`smactl run`) has no raw topic: `read_log` then takes the raw arrays from the
+force topic's `volts` and references (`SensingLog.from_daemon`), so every tool that reads raw
+samples (`smactl sensor report`, `smactl sensor calibrate`) works on it too. Its calibration is
+the attachment `calibration/ID.json`, its switch-on time the `run` metadata
+`sensor.ID.switched_on_s` (the excitation was on that long before the run began).
 
 Metadata `run`: `smactl_version`, `backend`, `experiment`, `sensor`. Metadata `sensor`: `id`,
 `sample_hz`, `switch_on_t` (log time at which the bridge excitation was switched on; negative if
@@ -231,6 +239,8 @@ class SensingLog:
     raw: dict[str, NDArray[Any]] = field(default_factory=dict)
     stretch: dict[str, NDArray[Any]] = field(default_factory=dict)
     force: dict[str, NDArray[Any]] = field(default_factory=dict)
+    #: True when `raw` was taken from the daemon's force topic (no raw topic in the log).
+    from_daemon: bool = False
 
     @property
     def experiment(self) -> str:
@@ -250,8 +260,21 @@ class SensingLog:
 
     @property
     def switch_on_t(self) -> float:
-        """Log time at which the excitation was switched on (0 if not recorded)."""
-        return float(self.metadata.get("sensor", {}).get("switch_on_t", "0"))
+        """Log time at which the excitation was switched on (0 if not recorded); a daemon log
+        records how long it had been on before the run (`sensor.ID.switched_on_s`)."""
+        s = self.metadata.get("sensor", {}).get("switch_on_t")
+        if s is not None:
+            return float(s)
+        on = self.metadata.get("run", {}).get(f"sensor.{self.sensor_id}.switched_on_s")
+        return -float(on) if on is not None else 0.0
+
+    @property
+    def calibration_attachment(self) -> bytes | None:
+        """The calibration the force topic was computed with: `calibration.json` (sensing
+        logs) or `calibration/ID.json` (daemon logs); None if neither is attached."""
+        return self.attachments.get("calibration.json") or self.attachments.get(
+            f"calibration/{self.sensor_id}.json"
+        )
 
     def require(self, topic: str) -> dict[str, NDArray[Any]]:
         """The arrays of `raw`, `stretch` or `force`; LogError naming the topic if empty."""
@@ -330,6 +353,21 @@ def read_log(path: str | Path, sensor_id: str | None = None) -> SensingLog:
             "cycle": np.array([m.get("cycle", 0) for m in st], dtype=np.int64),
         }
     fo = list(_messages(path, f"{base}/force"))
+    if fo and not raw and all("volts" in m for m in fo):
+        log.from_daemon = True
+        log.raw = {
+            "t": np.array([m["t"] for m in fo]),
+            "volts": np.array([[_nan(v) for v in m["volts"]] for m in fo], dtype=float).reshape(
+                -1, 4
+            ),
+            "reference_n": np.array(
+                [[_nan(m.get("reference_fx_n")), _nan(m.get("reference_fy_n"))] for m in fo]
+            ),
+            "phase": np.full(len(fo), ""),
+            "orientation": np.full(len(fo), -1, dtype=np.int64),
+            "mass_kg": np.zeros(len(fo)),
+            "settled": np.ones(len(fo), dtype=bool),
+        }
     if fo:
         log.force = {
             "t": np.array([m["t"] for m in fo]),

@@ -137,14 +137,14 @@ def calibration_of(log: SensingLog, cal: CalibrationFile | None) -> CalibrationF
     """The calibration to judge a log by: the one given, else the log's attachment."""
     if cal is not None:
         return cal
-    blob = log.attachments.get("calibration.json")
+    blob = log.calibration_attachment
     if blob is None:
         raise LogError(
             f"{log.path}: give a calibration (--calibration T.json); the log has none attached"
         )
     from smactl.sensing.files import loads_calibration
 
-    return loads_calibration(blob.decode(), f"{log.path}:calibration.json")
+    return loads_calibration(blob.decode(), f"{log.path}:calibration")
 
 
 def kind_of(log: SensingLog) -> str:
@@ -155,6 +155,15 @@ def kind_of(log: SensingLog) -> str:
     if log.stretch:
         return "sensing-gauge-factor"
     raw = log.require("raw")
+    if log.from_daemon:
+        # A daemon log: judged against its reference F/T sensor if it has one, else as drift.
+        if np.isfinite(raw["reference_n"]).all(axis=1).any():
+            return "sensing-validation"
+        return (
+            "sensing-drift-switch-on"
+            if log.switch_on_t >= raw["t"][0] - 1
+            else "sensing-drift-warm"
+        )
     phases = set(raw["phase"].tolist())
     if "weights" in phases:
         n_or = len(set(raw["orientation"][raw["orientation"] >= 0].tolist()))
@@ -206,11 +215,15 @@ def analyse(log: SensingLog, cal: CalibrationFile | None = None) -> dict[str, An
         return out
     if kind == "sensing-validation":
         sel = np.isfinite(raw["reference_n"]).all(axis=1) & (raw["phase"] != "no-load")
-        out.update(cb.force_errors(core, raw["volts"][sel], raw["reference_n"][sel]))
+        # A daemon log is judged by the forces it published (drift compensated if it was).
+        published = log.force["force_n"][sel] if log.from_daemon else None
+        out.update(cb.force_errors(core, raw["volts"][sel], raw["reference_n"][sel], published))
+        if log.from_daemon:
+            out["drift_compensated"] = bool(log.force["drift_compensated"].all())
         out["series"] = {
             "t": raw["t"][sel],
             "reference_n": raw["reference_n"][sel],
-            "measured_n": core.apply_batch(raw["volts"][sel]),
+            "measured_n": core.apply_batch(raw["volts"][sel]) if published is None else published,
         }
         if log.force:
             # The force the chain published against the same chain recomputed now.
