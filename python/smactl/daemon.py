@@ -389,6 +389,7 @@ class Daemon:
         self.prepared: list[PreparedActuator] = []
         self.sensors: list[PreparedSensor] = []
         self.channels: dict[str, SensorChannel] = {}
+        self._sensor_sample: Any = None
         self.backend: DaqBackend | None = None
         self.log: McapLogger | None = None
         self.server: ControlServer | None = None
@@ -848,8 +849,9 @@ class Daemon:
         """Every bridge sample of this period through its channel's chain, to the log."""
         assert self.loop and self.log
         sample = self.loop.last_sample
-        if sample is None or not sample.sensors:
-            return
+        if sample is None or not sample.sensors or sample is self._sensor_sample:
+            return  # (the same sample again: a period that failed before its read)
+        self._sensor_sample = sample
         t = self.loop.t_last
         offset = self.loop.t0 or 0.0
         for name, samples in sample.sensors.items():

@@ -192,7 +192,9 @@ class SimOptions(BaseModel):
     max_bridge_samples: int = Field(
         4096, ge=1, description="Bridge samples kept per sensor between reads (oldest dropped)"
     )
-    seed: int = Field(0, ge=0, lt=1 << 64, description="Seed the actuators' seeds derive from")
+    seed: int = Field(
+        0, ge=0, lt=1 << 64, description="Seed the actuators' and shafts' seeds derive from"
+    )
     realtime: bool = Field(False, description="Follow the wall clock (hardware = true)")
     default: SimPlantOptions | None = Field(None, description="Plant of unlisted actuators")
 
