@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -162,6 +162,16 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
     raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
 
 
+def stage_loads(load: Sequence[tuple[float, float]], plant: str) -> tuple[tuple[float, float], ...]:
+    """An experiment's load changes on `plant`: they are moves of the bias spring's stage,
+    given as the force change they make on `flexinol_90c`'s spring, so on another wire the
+    same move changes the force in proportion to its spring's rate (the thin wire's spring is
+    scaled with its cross-section: same stress, same disturbance)."""
+    rate = _core.Plant.preset_params(plant)["spring_k_n_per_m"]
+    ref = _core.Plant.preset_params("flexinol_90c")["spring_k_n_per_m"]
+    return tuple((t, dn * rate / ref) for t, dn in load)
+
+
 def strain_range(model: _core.Model) -> tuple[float, float]:
     """(hot, cold) strain of the model's major loop: the range the setpoints are drawn in."""
     npm = model.npm()
@@ -226,7 +236,11 @@ def run(
     lo_a, hi_a = i_range or (settings["u_min_a"], settings["u_max_a"])
     hot, cold = strain_range(model)
     backend = SimBackend(
-        {ACTUATOR: PlantConfig(preset=plant, seed=seed, cooling=exp.cooling, load=exp.load)}
+        {
+            ACTUATOR: PlantConfig(
+                preset=plant, seed=seed, cooling=exp.cooling, load=stage_loads(exp.load, plant)
+            )
+        }
     )
     mode = "open-loop" if exp.open_loop or oracle else CONTROLLERS[controller]
     meta = run_metadata(

@@ -121,6 +121,16 @@ pub struct ControllerSettings {
     pub temperature_slope_min: f64,
     /// Largest correction per sample, K.
     pub temperature_step_max_c: f64,
+    /// Gain of the on-line convection multiplier per kelvin of temperature correction (0:
+    /// off). A correction that keeps pulling the estimate one way says the heat balance is
+    /// off (the tube removed, a draught, a thinner wire): the multiplier on `h0` and `h2`
+    /// moves by `-gain * dT` per sample, so the thermal model itself learns the cooling and
+    /// stays right where the branch is flat and the strain says nothing. Missing in JSON: 0.
+    #[serde(default)]
+    pub convection_gain: f64,
+    /// Range of the convection multiplier (`[1/r, r]`, r >= 1).
+    #[serde(default = "default_convection_range")]
+    pub convection_range: f64,
     /// LM MPC settings (`u_min`, `u_max` and `ts` are taken from the fields above).
     pub mpc: MpcSettings,
     /// Iterated EKF settings.
@@ -145,6 +155,11 @@ impl Default for ControllerSettings {
             temperature_gain: 0.02,
             temperature_slope_min: 2e-4,
             temperature_step_max_c: 0.5,
+            // 0.01/K: every closed-loop experiment on the four simulated wires has the ANPMPC
+            // ahead of the PID (tests/test_experiments.py); at 0.005 the thin wire's disturbed
+            // sine is not (0.00157 against 0.00144), at 0.05 the 0.1 Hz sines lose 30 %.
+            convection_gain: 0.01,
+            convection_range: 2.0,
             // On the simulated Flexinol wire (docs/mpc.md, "closed loop on the plant") the
             // terminal temperature term at 1.0/K gave steps RMS 0.0046 and 0.05 Hz sine RMS
             // 0.00057 against 0.0141 / 0.0116 at the MPC's own default of 0.2/K: the identified
@@ -169,12 +184,17 @@ impl Default for ControllerSettings {
     }
 }
 
+fn default_convection_range() -> f64 {
+    2.0
+}
+
 impl ControllerSettings {
     /// The thesis's settings (section 2.9): its MPC and EKF presets, no output correction.
     pub fn thesis() -> Self {
         Self {
             bias_gain: 0.0,
             temperature_gain: 0.0,
+            convection_gain: 0.0,
             mpc: MpcSettings::thesis(),
             ekf: EkfSettings::thesis(),
             ..Self::default()
@@ -221,6 +241,8 @@ impl ControllerSettings {
             ("temperature_gain", self.temperature_gain),
             ("temperature_slope_min", self.temperature_slope_min),
             ("temperature_step_max_c", self.temperature_step_max_c),
+            ("convection_gain", self.convection_gain),
+            ("convection_range", self.convection_range),
         ];
         for (name, v) in fields {
             crate::error::finite(&format!("controller.{name}"), v)?;
@@ -263,6 +285,12 @@ impl ControllerSettings {
                 "controller: need temperature_gain >= 0, temperature_slope_min > 0 and \
                  temperature_step_max_c >= 0, got {}, {} and {}",
                 self.temperature_gain, self.temperature_slope_min, self.temperature_step_max_c
+            )));
+        }
+        if self.convection_gain < 0.0 || self.convection_range < 1.0 {
+            return Err(Error::InvalidInput(format!(
+                "controller: need convection_gain >= 0 and convection_range >= 1, got {} and {}",
+                self.convection_gain, self.convection_range
             )));
         }
         self.mpc.u_min = self.u_min_a;
@@ -383,10 +411,17 @@ struct ControllerState {
     t_est: f64,
     u_prev: f64,
     bias: f64,
+    /// On-line convection multiplier (see `ControllerSettings::convection_gain`).
+    #[serde(default = "one")]
+    h_scale: f64,
     last_setpoint: f64,
     last_strain: f64,
     over_temperature: bool,
     steps: u64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl From<Controller> for ControllerState {
@@ -425,6 +460,7 @@ impl Controller {
             t_est: t0,
             u_prev: 0.0,
             bias: 0.0,
+            h_scale: 1.0,
             last_setpoint: f64::NAN,
             last_strain: f64::NAN,
             over_temperature: false,
@@ -448,6 +484,7 @@ impl Controller {
         s.t_est = t0;
         s.u_prev = 0.0;
         s.bias = 0.0;
+        s.h_scale = 1.0;
         s.last_setpoint = f64::NAN;
         s.last_strain = f64::NAN;
         s.over_temperature = false;
@@ -489,6 +526,11 @@ impl Controller {
         self.state.t_est
     }
 
+    /// The on-line convection multiplier on the model's `h0` and `h2` (1 until it has learnt).
+    pub fn convection_scale(&self) -> f64 {
+        self.state.h_scale
+    }
+
     /// The last current commanded, A.
     pub fn last_command(&self) -> f64 {
         self.state.u_prev
@@ -510,7 +552,8 @@ impl Controller {
         } else {
             s.thermal.resistance_ohm
         };
-        let t_next = s.thermal.step(s.t_est, s.u_prev, r, s.settings.ts);
+        let thermal = s.thermal.with_convection_scale(s.h_scale);
+        let t_next = thermal.step(s.t_est, s.u_prev, r, s.settings.ts);
         // Finite state gives a finite estimate; keep the old one if it ever did not.
         if t_next.is_finite() {
             s.t_est = t_next;
@@ -550,7 +593,10 @@ impl Controller {
             let dt = cfg.temperature_gain * e * slope / (slope * slope + s0 * s0);
             let lim = cfg.temperature_step_max_c;
             if dt.is_finite() {
-                s.t_est += dt.clamp(-lim, lim);
+                let dt = dt.clamp(-lim, lim);
+                s.t_est += dt;
+                let r = cfg.convection_range;
+                s.h_scale = (s.h_scale * (1.0 - cfg.convection_gain * dt)).clamp(1.0 / r, r);
             }
         }
 
@@ -620,7 +666,8 @@ impl Controller {
                     bias: s.bias,
                     setpoints: &setpoints,
                 };
-                let sol = self.mpc.solve(s.anpm.npm(), &s.thermal, &input);
+                let thermal = s.thermal.with_convection_scale(s.h_scale);
+                let sol = self.mpc.solve(s.anpm.npm(), &thermal, &input);
                 out.mpc_cost = sol.cost;
                 out.mpc_iterations = sol.iterations as u32;
                 if sol.status.is_fault() {
@@ -739,6 +786,37 @@ mod tests {
                     / tail.len() as f64)
                     .sqrt();
                 assert!(rms < 1e-3, "{mode:?} segment {seg}: settled rms {rms}");
+            }
+        }
+    }
+
+    #[test]
+    fn convection_multiplier_learns_a_stronger_cooling() {
+        let truth = ThermalParams::thesis().with_convection_scale(1.3);
+        for (gain, expect_learnt) in [(0.01, true), (0.0, false)] {
+            let settings = ControllerSettings {
+                convection_gain: gain,
+                ..ControllerSettings::default()
+            };
+            let mut c = Controller::new(&model(), settings).unwrap();
+            let mut plant = ModelPlant::new();
+            plant.th = truth;
+            let (mut u, mut last) = (0.0, Vec::new());
+            // A slow sine through the transformation: the strain error has slope to work on.
+            for k in 0..20_000 {
+                let sp = 0.02 + 0.012 * (k as f64 * 0.03 * 0.05 * std::f64::consts::TAU).sin();
+                let y = plant.step(u);
+                u = c.step(&input(y, sp)).command_a;
+                if k >= 16_000 {
+                    last.push(c.convection_scale());
+                }
+            }
+            let mean = last.iter().sum::<f64>() / last.len() as f64;
+            assert!((0.5..=2.0).contains(&mean));
+            if expect_learnt {
+                assert!(mean > 1.1, "gain {gain}: multiplier {mean}, truth 1.3");
+            } else {
+                assert_eq!(mean, 1.0);
             }
         }
     }

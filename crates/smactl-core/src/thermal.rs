@@ -51,6 +51,16 @@ impl ThermalParams {
         }
     }
 
+    /// The same wire with its convection (`h0` and `h2`) multiplied by `k`.
+    #[inline]
+    pub fn with_convection_scale(&self, k: f64) -> Self {
+        Self {
+            h0: self.h0 * k,
+            h2: self.h2 * k,
+            ..*self
+        }
+    }
+
     /// Heat capacity m c_p, J/K.
     #[inline]
     pub fn heat_capacity(&self) -> f64 {
