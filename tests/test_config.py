@@ -185,6 +185,26 @@ def test_relative_paths_are_relative_to_the_config_file(tmp_path):
     assert c.daemon.socket == base / "run" / "s.sock"
 
 
+@pytest.mark.parametrize(("backend", "key"), [("replay", "log"), ("can", "dbc")])
+def test_backend_file_options_are_relative_to_the_config_file(tmp_path, backend, key):
+    text = f'[daq]\nbackend = "{backend}"\n[daq.options]\n{key} = "data/f.bin"\n'
+    text += '[[actuator]]\nname = "w"\n'
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    cwd = os.getcwd()
+    os.chdir(other)
+    try:
+        c = load_config(write(tmp_path, text), env=ENV)
+    finally:
+        os.chdir(cwd)
+    assert c.daq.options[key] == str(tmp_path.resolve() / "data" / "f.bin")
+    # Absolute paths and other backends' options are left as written.
+    c = validate_config(
+        {"daq": {"backend": "sim", "options": {key: "x"}}, "actuator": [{"name": "w"}]}
+    )
+    assert c.daq.options[key] == "x"
+
+
 def test_passthrough_tables_accept_scalars(tmp_path):
     text = (
         '[[actuator]]\nname = "w"\n[actuator.mpc]\npreset = "thesis"\nn2 = 3\nlambda = 0.025\n'

@@ -190,6 +190,10 @@ class DaemonConfig(_Section):
         return self
 
 
+#: The option naming a file, per built-in backend.
+_FILE_OPTIONS = {"replay": "log", "can": "dbc"}
+
+
 class DaqConfig(_Section):
     """`[daq]`: which backend talks to the wires and sensors."""
 
@@ -212,6 +216,17 @@ class DaqConfig(_Section):
         raise ValueError(
             f"must be one of {', '.join(BUILTIN_BACKENDS)} or 'module:Class' (e.g. 'mylab.daq:Rig')"
         )
+
+    @field_validator("options")
+    @classmethod
+    def _relative_files(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        """The built-in backends' file options (`log` of replay, `dbc` of can), when relative,
+        are relative to the config file's folder, like every other path in the file."""
+        key = _FILE_OPTIONS.get(info.data.get("backend", ""))
+        v = value.get(key) if key else None
+        if isinstance(v, str) and v and not Path(v).expanduser().is_absolute():
+            return {**value, key: str(_resolve(Path(v), info))}
+        return value
 
 
 def _check_name(value: str) -> str:

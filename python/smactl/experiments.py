@@ -130,6 +130,9 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             25.0 * len(levels),
             _piecewise(levels, 25.0),
             steps=True,
+            # The first 10 s are the wire reaching the first level from cold, as in the sines:
+            # a start-up, not a step response.
+            lead_in_s=10.0,
             notes="steps across the range in both directions, 25 s each",
         )
     if name == "sine-0.05hz":

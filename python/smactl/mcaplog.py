@@ -108,6 +108,8 @@ ACTUATOR_CONTROL = _schema(
         "solve_us": _number("controller step time, microseconds"),
         "ekf_innovation": _number("EKF innovation (measured - predicted strain)"),
         "ekf_p_trace": _number("trace of the EKF covariance P"),
+        "bias": _number("output correction in force, strain"),
+        "convection_scale": _number("on-line convection multiplier on h0, h2 (1: the model's)"),
     },
     ["t", "command_a", "mpc_cost", "mpc_iterations", "solve_us", "ekf_innovation", "ekf_p_trace"],
 )

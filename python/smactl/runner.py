@@ -365,6 +365,7 @@ class ControlLoop:
             "ekf_p_trace": float(out["ekf_p_trace"][i]),
             "ekf_status": int(out["ekf_status"][i]),
             "bias": float(out["bias"][i]),
+            "convection_scale": float(out["convection_scale"][i]),
         }
         self.log(f"/sma/{name}/state", state)
         self.log(f"/sma/{name}/control", control)

@@ -352,6 +352,8 @@ pub struct StepOutput {
     pub temperature_c: f64,
     /// Output correction used, strain.
     pub bias: f64,
+    /// The on-line convection multiplier in force (1: the model's own convection).
+    pub convection_scale: f64,
     /// MPC cost at the solution (NaN outside MPC mode).
     pub mpc_cost: f64,
     /// MPC iterations (0 outside MPC mode).
@@ -376,6 +378,7 @@ impl StepOutput {
             strain_pred_offline: f64::NAN,
             temperature_c: f64::NAN,
             bias: 0.0,
+            convection_scale: 1.0,
             mpc_cost: f64::NAN,
             mpc_iterations: 0,
             ekf_innovation: f64::NAN,
@@ -609,6 +612,7 @@ impl Controller {
             }
         }
         out.bias = s.bias;
+        out.convection_scale = s.h_scale;
         if sample_ok {
             s.last_strain = x.strain;
         }

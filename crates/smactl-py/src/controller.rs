@@ -45,6 +45,7 @@ fn output_dict<'py>(
     d.set_item("strain_pred_offline", o.strain_pred_offline)?;
     d.set_item("temperature_c", o.temperature_c)?;
     d.set_item("bias", o.bias)?;
+    d.set_item("convection_scale", o.convection_scale)?;
     d.set_item("mpc_cost", o.mpc_cost)?;
     d.set_item("mpc_iterations", o.mpc_iterations)?;
     d.set_item("solve_us", solve_us)?;
@@ -246,6 +247,10 @@ impl PyControllerBank {
             PyArray1::from_vec(py, col(|o| o.temperature_c)),
         )?;
         d.set_item("bias", PyArray1::from_vec(py, col(|o| o.bias)))?;
+        d.set_item(
+            "convection_scale",
+            PyArray1::from_vec(py, col(|o| o.convection_scale)),
+        )?;
         d.set_item("mpc_cost", PyArray1::from_vec(py, col(|o| o.mpc_cost)))?;
         d.set_item(
             "mpc_iterations",
