@@ -276,6 +276,8 @@ def fit_fopdt(ts: float, y: Sequence[float], du: float) -> tuple[float, float, f
 
 # ---- controller -------------------------------------------------------------------------
 
+CONTROLLER_PREVIEW_MAX: int
+
 def controller_settings(preset: str = "default", patch: str | None = None) -> str:
     """A preset's controller settings merged with a JSON patch, validated, as JSON."""
 
@@ -292,6 +294,7 @@ class Controller:
         resistance_ohm: float = ...,
         valid: bool = True,
         open_loop_a: float = ...,
+        preview: Sequence[float] | None = None,
     ) -> dict[str, Any]: ...
     mode: str
     def reset(self, t0: float | None = None) -> None: ...
@@ -318,6 +321,7 @@ class ControllerBank:
         resistance_ohm: NDArray[np.float64],
         valid: NDArray[np.bool_],
         open_loop_a: NDArray[np.float64],
+        preview: NDArray[np.float64] | None = None,
     ) -> dict[str, Any]: ...
     def mode(self, i: int) -> str: ...
     def set_mode(self, i: int, mode: str) -> None: ...

@@ -841,7 +841,9 @@ class Daemon:
         for name, ref in self._refs.items():
             value = ref.trajectory.value(t - ref.t_start)
             if ref.quantity == "strain":
-                self.loop.set_setpoint(name, value)
+                # The MPC gets the trajectory over its horizon ((2.37)'s yd(k+j)).
+                ahead = ref.trajectory.values(self.loop.preview_times(name, t) - ref.t_start)
+                self.loop.set_setpoint(name, value, ahead.tolist())
             else:
                 self.loop.set_open_loop(name, value)
 

@@ -290,7 +290,12 @@ def run(
                 loop.set_open_loop(ACTUATOR, min(max(ref, lo_a), hi_a))
             else:
                 setpoint = hot + ref * (cold - hot)
-                loop.set_setpoint(ACTUATOR, setpoint)
+                # The reference is known ahead: the MPC gets it over its horizon, as (2.37)'s
+                # yd(k+j) (the PID and the oracle use the current setpoint only).
+                ahead = [
+                    hot + exp.reference(tj) * (cold - hot) for tj in loop.preview_times(ACTUATOR, t)
+                ]
+                loop.set_setpoint(ACTUATOR, setpoint, ahead)
                 if oracle:
                     # Hot wires are short: too long -> heat.
                     too_long = backend.plant(ACTUATOR).strain_true > setpoint

@@ -80,6 +80,11 @@ ACTUATOR_STATE = _schema(
         "temperature_c": _number("estimated wire temperature, C (thermal model (2.18))"),
         "strain_pred": _number("model-predicted strain (NPM/ANPM), fraction"),
         "setpoint": _number("strain setpoint (open-loop: none), fraction"),
+        "setpoint_preview": {
+            "type": "array",
+            "items": {"type": "number"},
+            "description": "the next periods' setpoints the MPC was given (a trajectory)",
+        },
         "mode": {"type": "string", "description": "mpc | pid | open-loop | idle | safe"},
         "strain_true": _number("simulated plant only: true strain, fraction"),
         "temperature_true_c": _number("simulated plant only: true temperature, C"),

@@ -6,7 +6,8 @@ of a sim/demo log) and the controller settings (`controller.json`, the full sett
 sim/demo run, over the `run` metadata's `controller_preset`; or, for a daemon log, the
 `[[actuator]]` tables of the attached `config.toml`, resolved as `smactl run` does). Each
 actuator's controller is then stepped, period by period, on exactly what the recorded one was
-given (`strain`, `setpoint`, `resistance_ohm`, `valid`, `open_loop_a` of `/sma/ID/state`), in
+given (`strain`, `setpoint`, `resistance_ohm`, `valid`, `open_loop_a` and, when the reference
+was known ahead, `setpoint_preview` of `/sma/ID/state`), in
 the recorded `mode` (a change of mode is applied before the period it first appears in, as the
 loop does), and its decisions are compared bit for bit with the recorded ones (`FIELDS`).
 
@@ -412,6 +413,7 @@ def _replay_actuator(
     notes += more
     ctl = _core.Controller(setup.model_json, setup.settings_json, setup.preset)
     strain, setp, res, modes = s["strain"], s["setpoint"], s["resistance_ohm"], s["mode"]
+    preview = s.get("setpoint_preview")
     out = {k: np.full(n, np.nan) for k in (*_STATE_OUT, *_CONTROL_OUT)}
     cols = [out[k] for k in (*_STATE_OUT, *_CONTROL_OUT)]
     keys = (*_STATE_OUT, *_CONTROL_OUT)
@@ -424,8 +426,14 @@ def _replay_actuator(
                 raise ReplayError(f"{name}: step {k}: unknown mode {m!r} in the log")
             ctl.mode = m
             mode = m
+        pv = preview[k] if preview is not None else None
         o = step(
-            float(strain[k]), float(setp[k]), float(res[k]), bool(valid[k]), float(open_loop[k])
+            float(strain[k]),
+            float(setp[k]),
+            float(res[k]),
+            bool(valid[k]),
+            float(open_loop[k]),
+            pv if isinstance(pv, list) else None,
         )
         for col, key in zip(cols, keys, strict=True):
             col[k] = o[key]

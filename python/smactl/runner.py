@@ -29,6 +29,9 @@ import numpy as np
 from smactl import _core
 from smactl.daq.base import ActuatorSample, DaqBackend, DaqError, Sample
 
+#: Most future setpoints a step takes (`smactl._core.CONTROLLER_PREVIEW_MAX`).
+PREVIEW_MAX = _core.CONTROLLER_PREVIEW_MAX
+
 #: A logging sink: `log(topic, message)`.
 LogFn = Callable[[str, Mapping[str, Any]], None]
 
@@ -54,6 +57,8 @@ class ActuatorState:
 
     name: str
     setpoint: float = math.nan
+    #: The setpoints of the next periods (the MPC's reference over its horizon), if known.
+    preview: tuple[float, ...] = ()
     open_loop_a: float = 0.0
     fault: str = "none"
     fault_detail: str = ""
@@ -69,12 +74,20 @@ class _Limits:
     strain_valid_min: float
     strain_valid_max: float
     temperature_limit_c: float
+    #: How many future setpoints the MPC uses (its N2, at most `PREVIEW_MAX`).
+    preview_len: int
 
 
 def _limits(spec: ActuatorSpec, default_stale: float) -> _Limits:
     s = json.loads(_core.controller_settings(spec.preset, spec.settings_json))
     stale = spec.stale_after_s if spec.stale_after_s is not None else default_stale
-    return _Limits(stale, s["strain_valid_min"], s["strain_valid_max"], s["temperature_limit_c"])
+    return _Limits(
+        stale,
+        s["strain_valid_min"],
+        s["strain_valid_max"],
+        s["temperature_limit_c"],
+        min(int(s["mpc"]["n2"]), PREVIEW_MAX),
+    )
 
 
 def _nolog(topic: str, msg: Mapping[str, Any]) -> None:
@@ -128,9 +141,25 @@ class ControlLoop:
 
     # -- commands from the CLI, experiments or the socket -------------------------------------
 
-    def set_setpoint(self, name: str, strain: float) -> None:
-        """Sets an actuator's strain setpoint (range checks are the caller's, per config)."""
-        self.state[name].setpoint = float(strain)
+    def set_setpoint(self, name: str, strain: float, preview: Sequence[float] = ()) -> None:
+        """Sets an actuator's strain setpoint and, when the reference is known ahead (a
+        trajectory), the setpoints of the next periods, `preview[0]` one period ahead (range
+        checks are the caller's, per config). The preview is cut at its first non-finite value
+        and at `PREVIEW_MAX` values (the core's limit)."""
+        st = self.state[name]
+        st.setpoint = float(strain)
+        pv: list[float] = []
+        for v in preview[:PREVIEW_MAX]:
+            if not math.isfinite(v):
+                break
+            pv.append(float(v))
+        st.preview = tuple(pv)
+
+    def preview_times(self, name: str, t: float) -> np.ndarray:
+        """The times of the setpoints a preview for the period at `t` holds: `t + ts`, `t +
+        2 ts`, ... as far as the actuator's MPC looks ahead (its N2, at most `PREVIEW_MAX`)."""
+        n = self.limits[self.index[name]].preview_len
+        return t + self.ts * np.arange(1, n + 1)
 
     def set_open_loop(self, name: str, current_a: float) -> None:
         """Sets the current used in open-loop mode."""
@@ -270,7 +299,14 @@ class ControlLoop:
         for i in range(n):
             if why[i] is not None and self.modes[i] == "open-loop":
                 open_loop[i] = 0.0  # the core keeps open loop running on a bad reading: not here
-        out = self.bank.step(strain, setp, res, valid, open_loop)
+        previews = [self.state[nm].preview for nm in self.names]
+        width = max(map(len, previews), default=0)
+        preview = None
+        if width:
+            preview = np.full((n, width), np.nan)
+            for i, pv in enumerate(previews):
+                preview[i, : len(pv)] = pv
+        out = self.bank.step(strain, setp, res, valid, open_loop, preview)
         commands = {nm: float(out["command_a"][i]) for i, nm in enumerate(self.names)}
         try:
             self.daq.command(commands)
@@ -281,7 +317,9 @@ class ControlLoop:
         self._daq_state()
         results = {}
         for i, name in enumerate(self.names):
-            inputs = {"valid": bool(valid[i]), "open_loop_a": float(open_loop[i])}
+            inputs: dict[str, Any] = {"valid": bool(valid[i]), "open_loop_a": float(open_loop[i])}
+            if previews[i]:
+                inputs["setpoint_preview"] = list(previews[i])
             results[name] = self._log_actuator(
                 i, name, readings[i], out, setp[i], why[i], idle[i], inputs
             )

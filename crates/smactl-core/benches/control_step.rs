@@ -17,7 +17,9 @@
 //! 30 ms / (time per actuator in `step_batch`).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use smactl_core::controller::{step_batch, Controller, ControllerSettings, Mode, StepInput};
+use smactl_core::controller::{
+    step_batch, Controller, ControllerSettings, Mode, Preview, StepInput,
+};
 use smactl_core::controller::{Fault, StepOutput};
 use smactl_core::model::ModelFile;
 use smactl_core::plant::Rng;
@@ -69,6 +71,7 @@ fn setpoint(k: usize, phase: f64) -> f64 {
 
 fn input(strain: f64, setpoint: f64) -> StepInput {
     StepInput {
+        preview: Preview::NONE,
         strain,
         setpoint,
         resistance_ohm: f64::NAN,
@@ -104,6 +107,7 @@ fn record(
     let mut u = 0.0;
     for k in 0..WARMUP_STEPS {
         let x = StepInput {
+            preview: Preview::NONE,
             open_loop_a: warmup_a.unwrap_or(0.0),
             ..input(wire.step(u), setpoint(k, phase))
         };

@@ -131,6 +131,11 @@ pub struct ControllerSettings {
     /// Range of the convection multiplier (`[1/r, r]`, r >= 1).
     #[serde(default = "default_convection_range")]
     pub convection_range: f64,
+    /// Time constant of the low-pass the corrections go through before they move the
+    /// multiplier, s (0: none): the corrections change sign within a cycle of the reference
+    /// (heating and cooling branches), only their mean says the cooling changed.
+    #[serde(default)]
+    pub convection_tau_s: f64,
     /// LM MPC settings (`u_min`, `u_max` and `ts` are taken from the fields above).
     pub mpc: MpcSettings,
     /// Iterated EKF settings.
@@ -160,6 +165,7 @@ impl Default for ControllerSettings {
             // sine is not (0.00157 against 0.00144), at 0.05 the 0.1 Hz sines lose 30 %.
             convection_gain: 0.01,
             convection_range: 2.0,
+            convection_tau_s: 1.0,
             // On the simulated Flexinol wire (docs/mpc.md, "closed loop on the plant") the
             // terminal temperature term at 1.0/K gave steps RMS 0.0046 and 0.05 Hz sine RMS
             // 0.00057 against 0.0141 / 0.0116 at the MPC's own default of 0.2/K: the identified
@@ -243,6 +249,7 @@ impl ControllerSettings {
             ("temperature_step_max_c", self.temperature_step_max_c),
             ("convection_gain", self.convection_gain),
             ("convection_range", self.convection_range),
+            ("convection_tau_s", self.convection_tau_s),
         ];
         for (name, v) in fields {
             crate::error::finite(&format!("controller.{name}"), v)?;
@@ -287,10 +294,12 @@ impl ControllerSettings {
                 self.temperature_gain, self.temperature_slope_min, self.temperature_step_max_c
             )));
         }
-        if self.convection_gain < 0.0 || self.convection_range < 1.0 {
+        if self.convection_gain < 0.0 || self.convection_range < 1.0 || self.convection_tau_s < 0.0
+        {
             return Err(Error::InvalidInput(format!(
-                "controller: need convection_gain >= 0 and convection_range >= 1, got {} and {}",
-                self.convection_gain, self.convection_range
+                "controller: need convection_gain >= 0, convection_range >= 1 and \
+                 convection_tau_s >= 0, got {}, {} and {}",
+                self.convection_gain, self.convection_range, self.convection_tau_s
             )));
         }
         self.mpc.u_min = self.u_min_a;
@@ -324,6 +333,50 @@ fn merge(base: serde_json::Value, patch: serde_json::Value) -> serde_json::Value
     }
 }
 
+/// Longest setpoint preview a step takes; the MPC holds the last value beyond it.
+pub const PREVIEW_MAX: usize = 32;
+
+/// The future setpoints `r(k+1), r(k+2), ...`: the reference `yd(k+j)` of (2.37) when it is
+/// known ahead (a trajectory), in a fixed array so that a step never allocates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Preview {
+    values: [f64; PREVIEW_MAX],
+    len: usize,
+}
+
+impl Preview {
+    /// No preview: the MPC holds the current setpoint over its horizon.
+    pub const NONE: Self = Self {
+        values: [0.0; PREVIEW_MAX],
+        len: 0,
+    };
+
+    /// The first [`PREVIEW_MAX`] values of `v`, cut at the first non-finite one (a reference
+    /// that ends, or a bad value, leaves the MPC holding the last good setpoint).
+    pub fn from_slice(v: &[f64]) -> Self {
+        let mut p = Self::NONE;
+        for (dst, &x) in p.values.iter_mut().zip(v) {
+            if !x.is_finite() {
+                break;
+            }
+            *dst = x;
+            p.len += 1;
+        }
+        p
+    }
+
+    /// The setpoints, `r(k+1)` first.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.values[..self.len]
+    }
+}
+
+impl Default for Preview {
+    fn default() -> Self {
+        Self::NONE
+    }
+}
+
 /// One sample in.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepInput {
@@ -331,6 +384,9 @@ pub struct StepInput {
     pub strain: f64,
     /// Strain setpoint (MPC and PID).
     pub setpoint: f64,
+    /// Future setpoints for the MPC (the PID uses `setpoint` only).
+    #[serde(default)]
+    pub preview: Preview,
     /// Measured resistance V/I, ohms (NaN: use the model's).
     pub resistance_ohm: f64,
     /// False if the caller found the sample stale or the DAQ failed.
@@ -417,6 +473,9 @@ struct ControllerState {
     /// On-line convection multiplier (see `ControllerSettings::convection_gain`).
     #[serde(default = "one")]
     h_scale: f64,
+    /// Low-passed temperature correction, K per sample.
+    #[serde(default)]
+    correction_mean: f64,
     last_setpoint: f64,
     last_strain: f64,
     over_temperature: bool,
@@ -464,6 +523,7 @@ impl Controller {
             u_prev: 0.0,
             bias: 0.0,
             h_scale: 1.0,
+            correction_mean: 0.0,
             last_setpoint: f64::NAN,
             last_strain: f64::NAN,
             over_temperature: false,
@@ -488,6 +548,7 @@ impl Controller {
         s.u_prev = 0.0;
         s.bias = 0.0;
         s.h_scale = 1.0;
+        s.correction_mean = 0.0;
         s.last_setpoint = f64::NAN;
         s.last_strain = f64::NAN;
         s.over_temperature = false;
@@ -598,8 +659,15 @@ impl Controller {
             if dt.is_finite() {
                 let dt = dt.clamp(-lim, lim);
                 s.t_est += dt;
+                let a = if cfg.convection_tau_s > 0.0 {
+                    (cfg.ts / cfg.convection_tau_s).min(1.0)
+                } else {
+                    1.0
+                };
+                s.correction_mean += a * (dt - s.correction_mean);
                 let r = cfg.convection_range;
-                s.h_scale = (s.h_scale * (1.0 - cfg.convection_gain * dt)).clamp(1.0 / r, r);
+                let k = 1.0 - cfg.convection_gain * s.correction_mean;
+                s.h_scale = (s.h_scale * k).clamp(1.0 / r, r);
             }
         }
 
@@ -661,14 +729,17 @@ impl Controller {
                 Fault::None
             }
             Mode::Mpc => {
-                let setpoints = [x.setpoint];
+                let pv = x.preview.as_slice();
+                let mut sp = [x.setpoint; PREVIEW_MAX + 1];
+                sp[1..=pv.len()].copy_from_slice(pv);
+                let setpoints = &sp[..=pv.len()];
                 let input = MpcInput {
                     t,
                     memory: &s.memory,
                     u_prev: s.u_prev.clamp(lo, hi),
                     r,
                     bias: s.bias,
-                    setpoints: &setpoints,
+                    setpoints,
                 };
                 let thermal = s.thermal.with_convection_scale(s.h_scale);
                 let sol = self.mpc.solve(s.anpm.npm(), &thermal, &input);
@@ -754,6 +825,7 @@ mod tests {
 
     fn input(strain: f64, setpoint: f64) -> StepInput {
         StepInput {
+            preview: Preview::NONE,
             strain,
             setpoint,
             resistance_ohm: f64::NAN,
@@ -826,11 +898,47 @@ mod tests {
     }
 
     #[test]
+    fn preview_is_cut_at_its_limit_and_at_the_first_bad_value() {
+        assert!(Preview::NONE.as_slice().is_empty());
+        let long: Vec<f64> = (0..50).map(f64::from).collect();
+        assert_eq!(Preview::from_slice(&long).as_slice(), &long[..PREVIEW_MAX]);
+        let bad = [0.01, 0.02, f64::NAN, 0.03];
+        assert_eq!(Preview::from_slice(&bad).as_slice(), &[0.01, 0.02]);
+        assert!(Preview::from_slice(&[f64::INFINITY]).as_slice().is_empty());
+    }
+
+    #[test]
+    fn mpc_uses_the_preview_and_the_pid_ignores_it() {
+        // Holding 0.02 mid transformation, then the reference ahead rises (cooler wire): with
+        // the preview the MPC lowers the current before the setpoint itself moves.
+        for (mode, differs) in [(Mode::Mpc, true), (Mode::Pid, false)] {
+            let mut a = Controller::new(&model(), ControllerSettings::default()).unwrap();
+            a.set_mode(mode);
+            track(&mut a, &[0.02], 1500);
+            let mut b = a.clone();
+            let y = 0.02;
+            let plain = a.step(&input(y, 0.02)).command_a;
+            let ahead: Vec<f64> = (1..=6).map(|j| 0.02 + 0.002 * f64::from(j)).collect();
+            let x = StepInput {
+                preview: Preview::from_slice(&ahead),
+                ..input(y, 0.02)
+            };
+            let previewed = b.step(&x).command_a;
+            if differs {
+                assert!(previewed < plain, "{mode:?}: {previewed} vs {plain}");
+            } else {
+                assert_eq!(previewed, plain, "{mode:?}");
+            }
+        }
+    }
+
+    #[test]
     fn invalid_sensor_and_over_temperature_zero_the_current() {
         let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
         let out = c.step(&input(f64::NAN, 0.02));
         assert_eq!((out.command_a, out.fault), (0.0, Fault::SensorInvalid));
         let out = c.step(&StepInput {
+            preview: Preview::NONE,
             valid: false,
             ..input(0.03, 0.02)
         });
@@ -851,6 +959,7 @@ mod tests {
         let mut cut = false;
         for _ in 0..2000 {
             let out = c.step(&StepInput {
+                preview: Preview::NONE,
                 open_loop_a: 0.5,
                 ..input(0.03, 0.02)
             });
@@ -933,23 +1042,24 @@ mod tests {
     }
 
     proptest! {
-        /// No input makes the step panic; the command is always 0 or within the limits.
-        #[test]
-        fn any_input_is_safe(
-            xs in proptest::collection::vec((any_f64(), any_f64(), any_f64(), any::<bool>(), any_f64()), 1..60),
-            mode in 0usize..3,
-        ) {
-            let s = ControllerSettings::default();
-            let mut c = Controller::new(&model(), s).unwrap();
-            c.set_mode([Mode::Mpc, Mode::Pid, Mode::OpenLoop][mode]);
-            for (strain, setpoint, r, valid, ol) in xs {
-                let out = c.step(&StepInput { strain, setpoint, resistance_ohm: r, valid, open_loop_a: ol });
-                prop_assert!(out.command_a == 0.0 || (out.command_a >= 0.0 && out.command_a <= s.u_max_a));
-                if c.mode() != Mode::OpenLoop && out.fault == Fault::None {
-                    prop_assert!(out.command_a >= s.u_min_a);
-                }
-                prop_assert!(c.temperature().is_finite());
-            }
-        }
-    }
+           /// No input makes the step panic; the command is always 0 or within the limits.
+           #[test]
+           fn any_input_is_safe(
+               xs in proptest::collection::vec((any_f64(), any_f64(), any_f64(), any::<bool>(), any_f64()), 1..60),
+               mode in 0usize..3,
+           ) {
+               let s = ControllerSettings::default();
+               let mut c = Controller::new(&model(), s).unwrap();
+               c.set_mode([Mode::Mpc, Mode::Pid, Mode::OpenLoop][mode]);
+               for (strain, setpoint, r, valid, ol) in xs {
+                   let out = c.step(&StepInput {
+    preview: Preview::NONE, strain, setpoint, resistance_ohm: r, valid, open_loop_a: ol });
+                   prop_assert!(out.command_a == 0.0 || (out.command_a >= 0.0 && out.command_a <= s.u_max_a));
+                   if c.mode() != Mode::OpenLoop && out.fault == Fault::None {
+                       prop_assert!(out.command_a >= s.u_min_a);
+                   }
+                   prop_assert!(c.temperature().is_finite());
+               }
+           }
+       }
 }

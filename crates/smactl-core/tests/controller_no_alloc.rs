@@ -7,7 +7,7 @@
 //! the loop (thermal model + NPM) is inside them, which can only make a count larger.
 
 use smactl_core::controller::{
-    step_batch, Controller, ControllerSettings, Fault, Mode, StepInput, StepOutput,
+    step_batch, Controller, ControllerSettings, Fault, Mode, Preview, StepInput, StepOutput,
 };
 use smactl_core::model::ModelFile;
 use smactl_core::plant::Rng;
@@ -68,6 +68,7 @@ impl Wire {
 fn sample(k: usize, y: f64) -> StepInput {
     let sp = 0.02 + 0.012 * (k as f64 * TS * 0.3).sin();
     let mut x = StepInput {
+        preview: Preview::NONE,
         strain: y,
         setpoint: sp,
         resistance_ohm: if k % 2 == 0 { f64::NAN } else { 2.0 },

@@ -2,10 +2,12 @@
 //! control step of smactl-core with the GIL released.
 
 use crate::errors::to_py;
-use numpy::{PyArray1, PyReadonlyArray1};
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use smactl_core::controller::{Controller, ControllerSettings, Mode, StepInput, StepOutput};
+use smactl_core::controller::{
+    Controller, ControllerSettings, Mode, Preview, StepInput, StepOutput,
+};
 use smactl_core::model::ModelFile;
 use smactl_core::Error;
 use std::time::Instant;
@@ -82,7 +84,9 @@ impl PyController {
     }
 
     /// One control step; returns the command and the diagnostics (see `StepOutput`).
-    #[pyo3(signature = (strain, setpoint, resistance_ohm=f64::NAN, valid=true, open_loop_a=f64::NAN))]
+    /// `preview`: the setpoints of the next periods (the MPC's reference over its horizon).
+    #[pyo3(signature = (strain, setpoint, resistance_ohm=f64::NAN, valid=true, open_loop_a=f64::NAN, preview=None))]
+    #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -91,8 +95,10 @@ impl PyController {
         resistance_ohm: f64,
         valid: bool,
         open_loop_a: f64,
+        preview: Option<Vec<f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let x = StepInput {
+            preview: preview.map_or(Preview::NONE, |v| Preview::from_slice(&v)),
             strain,
             setpoint,
             resistance_ohm,
@@ -187,7 +193,9 @@ impl PyControllerBank {
     }
 
     /// Steps every actuator. Arrays of length `len(bank)`; returns a dict of arrays (fault
-    /// and mode as lists of codes).
+    /// and mode as lists of codes). `preview`: a `(len(bank), P)` array of the next periods'
+    /// setpoints per actuator, NaN-padded (a row of NaN: no preview).
+    #[pyo3(signature = (strain, setpoint, resistance_ohm, valid, open_loop_a, preview=None))]
     #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &mut self,
@@ -197,8 +205,25 @@ impl PyControllerBank {
         resistance_ohm: PyReadonlyArray1<'py, f64>,
         valid: PyReadonlyArray1<'py, bool>,
         open_loop_a: PyReadonlyArray1<'py, f64>,
+        preview: Option<PyReadonlyArray2<'py, f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let n = self.inner.len();
+        let previews: Vec<Preview> = match &preview {
+            None => vec![Preview::NONE; n],
+            Some(p) => {
+                let a = p.as_array();
+                if a.nrows() != n {
+                    return Err(to_py(Error::InvalidInput(format!(
+                        "preview must have {n} rows (one per actuator), got {}",
+                        a.nrows()
+                    ))));
+                }
+                a.rows()
+                    .into_iter()
+                    .map(|r| Preview::from_slice(&r.to_vec()))
+                    .collect()
+            }
+        };
         let arrays = [
             strain.as_slice()?,
             setpoint.as_slice()?,
@@ -213,6 +238,7 @@ impl PyControllerBank {
         }
         let inputs: Vec<StepInput> = (0..n)
             .map(|i| StepInput {
+                preview: previews[i],
                 strain: arrays[0][i],
                 setpoint: arrays[1][i],
                 resistance_ohm: arrays[2][i],
@@ -351,6 +377,10 @@ impl PyControllerBank {
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyController>()?;
     m.add_class::<PyControllerBank>()?;
+    m.add(
+        "CONTROLLER_PREVIEW_MAX",
+        smactl_core::controller::PREVIEW_MAX,
+    )?;
     m.add_function(wrap_pyfunction!(controller_settings, m)?)?;
     Ok(())
 }
