@@ -117,3 +117,14 @@ def test_the_disturbed_reference_is_within_reach() -> None:
 
     assert held(factor) < hot_end, (held(factor), hot_end)
     assert held(_core.Plant.TUBE_REMOVED_FACTOR) > hot_end
+
+
+def test_the_mpc_is_given_the_reference_ahead(wire_runs) -> None:
+    """Each closed-loop ANPMPC period logs the preview it was given: the next N2 setpoints,
+    the first equal to the next period's setpoint."""
+    plant, _, runs = wire_runs
+    a = runs[("sine-0.05hz", "anpmpc")].actuator()
+    pv, sp = a.state["setpoint_preview"], a.state["setpoint"]
+    assert all(len(p) == 6 for p in pv), plant
+    firsts = np.array([p[0] for p in pv[:-1]])
+    np.testing.assert_allclose(firsts, sp[1:], rtol=0, atol=1e-12)

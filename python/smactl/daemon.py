@@ -61,7 +61,6 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -111,8 +110,11 @@ class DaemonError(RuntimeError):
 
 
 def builtin_model_path() -> Path | None:
-    """The package's built-in model file, or None if this installation has none."""
-    p = Path(str(resources.files("smactl") / "data" / BUILTIN_MODEL))
+    """The package's built-in model file (`identify.default_model_path`), or None if this
+    installation has none."""
+    from smactl.identify import default_model_path  # scipy: only when it is needed
+
+    p = default_model_path()
     return p if p.is_file() else None
 
 

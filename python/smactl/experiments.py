@@ -291,7 +291,7 @@ def run(
             else:
                 setpoint = hot + ref * (cold - hot)
                 # The reference is known ahead: the MPC gets it over its horizon, as (2.37)'s
-                # yd(k+j) (the PID and the oracle use the current setpoint only).
+                # yd(k+j) (the PID and the oracle are given it too and ignore it).
                 ahead = [
                     hot + exp.reference(tj) * (cold - hot) for tj in loop.preview_times(ACTUATOR, t)
                 ]
