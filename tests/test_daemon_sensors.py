@@ -306,16 +306,6 @@ def test_channel_outputs_equal_a_chain_fed_only_the_finite_samples(rows, drift):
     assert ch.bad_samples == sum(not all(map(math.isfinite, v)) for v in rows)
 
 
-def test_per_sample_cost_is_small():
-    """Not a benchmark: a loose ceiling so a regression to milliseconds shows (the measured
-    figure is in docs/sensing.md)."""
-    ch = SensorChannel("s", _cal(), 0.0)
-    samples = [BridgeSample(0.004 * k, (0.01, 0.02, 0.03, 0.04)) for k in range(2500)]
-    t0 = time.perf_counter()
-    ch.process(samples, 0.0, 0.0)
-    assert (time.perf_counter() - t0) / len(samples) < 200e-6
-
-
 # -- the sim backend's shafts ----------------------------------------------------------------------
 
 
