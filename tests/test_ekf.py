@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, event, given
+from hypothesis import assume, event, example, given
 from hypothesis import strategies as st
 
 import smactl
@@ -142,6 +142,52 @@ def test_one_update_matches_reference(tables, hist, t, dy, kind, iterations):
     kind=st.sampled_from(["default", "thesis", "tight"]),
     seed=st.integers(0, 2**32 - 1),
 )
+@example(
+    tables=(
+        [22.0, 24.0, 26.0, 29.0],
+        [
+            [-0.375, -0.4375, 15.0, 21.875, -0.015625, -0.0234375, 0.03125],
+            [-0.125, -0.125, 5.0, 6.25, -0.015625, -0.015625, 0.0],
+            [-0.5, -0.25, 20.0, 12.5, -0.015625, -0.015625, 0.0],
+            [-0.25, -0.5, 10.0, 25.0, -0.015625, -0.015625, 0.0],
+        ],
+        [26.0, 28.0, 30.0, 32.0, 49.0],
+        [
+            [-0.4375, -0.1875, 17.5, 9.375, -0.015625, -0.015625, 0.0],
+            [-0.375, -0.125, 15.0, 6.25, -0.015625, -0.015625, 0.0],
+            [-0.25, -0.25, 10.0, 12.5, -0.015625, -0.015625, 0.0],
+            [-0.5, -0.5, 20.0, 25.0, -0.015625, -0.015625, 0.0],
+            [
+                -0.421875,
+                -0.3269792367999389,
+                16.875,
+                16.813885442321858,
+                -0.015625,
+                -0.008,
+                0.006913736281727544,
+            ],
+        ],
+    ),
+    temps=[
+        20.0,
+        20.0,
+        125.0,
+        20.0,
+        21.0,
+        20.0,
+        20.0,
+        20.0,
+        20.0,
+        20.0,
+        21.0,
+        20.0,
+        20.0,
+        114.75,
+        113.875,
+    ],
+    kind="tight",
+    seed=1,
+).via("discovered failure")
 def test_many_updates_match_reference(tables, temps, kind, seed):
     s = settings_for(kind, 2)
     anpm = _core.Anpm(*tables, settings=s, t0=temps[0])
@@ -151,7 +197,17 @@ def test_many_updates_match_reference(tables, temps, kind, seed):
     for t in temps:
         y = anpm.predict(t) + float(rng.normal(0.0, 2e-3))
         got, want = anpm.step(t, y), r.step(t, y)
-        assert (got["status"], got["reason"]) == (want["status"], want["reason"])
+        if (got["status"], got["reason"]) != (want["status"], want["reason"]):
+            # Only a tie at the post-fit guard may go either way (`tight` puts it at ratio 1,
+            # slack 0: an update that changes nothing leaves post == before up to rounding);
+            # from there on the two filters legitimately differ.
+            lim = s["max_post_ratio"] * abs(want.get("residual_before", math.nan)) + s["post_slack"]
+            tie = "post_fit_worse" in (got["reason"], want["reason"]) and math.isclose(
+                abs(want["innovation_post"]), lim, rel_tol=1e-9, abs_tol=1e-15
+            )
+            assert tie, (got, want)
+            event("post-fit guard tie")
+            return
         assert got["diverged"] == want["diverged"]
     assert_same_state(anpm, r, rel=1e-8)  # weights 1e-8 after many updates; P at P_REL
 

@@ -522,6 +522,7 @@ class AnpmReference:
             y_i, h = ekf_output_grad(w, pair, anchor, t)
             if i == 0:
                 before = y - y_i
+                out["residual_before"] = float(before)
             var = h @ p @ h + s["r"]
             if not (np.isfinite(var) and var > 0):
                 return self._reject("innovation_variance", out)
