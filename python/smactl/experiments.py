@@ -133,7 +133,8 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             # The first 10 s are the wire reaching the first level from cold, as in the sines:
             # a start-up, not a step response.
             lead_in_s=10.0,
-            notes="steps across the range in both directions, 25 s each",
+            notes="steps across the range in both directions, 25 s each (the first 10 s, the "
+            "start from cold, left out)",
         )
     if name == "sine-0.05hz":
         return Experiment(
@@ -157,10 +158,14 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             170.0,
             _sine(0.5, 0.35, 0.05, 10.0),
             lead_in_s=10.0,
+            # x1.2 on the mean: at the plant's TUBE_REMOVED_FACTOR (1.6) the wire cannot reach
+            # the sine's hot end at 500 mA (steady strain 0.0136 against a setpoint of 0.0096
+            # on flexinol_90c), and at x1.3 the oracle's floor is 0.0015, above the thesis's
+            # 0.0012: its tracking under the tube removed implies a reachable reference.
             cooling=((50.0, 1.2, 0.15),),
             load=((90.0, 1.0), (130.0, -2.0)),
-            notes="tube removed at 50 s (cooling x1.6, fluctuating); spring "
-            "pre-tension +1 N at 90 s, -1 N at 130 s",
+            notes="tube removed at 50 s (cooling x1.2, fluctuating 15 %); spring "
+            "pre-tension +1 N at 90 s, -1 N at 130 s (stage moves, scaled to the wire's spring)",
         )
     raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
 
