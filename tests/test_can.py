@@ -147,11 +147,13 @@ def test_device_going_silent_turns_readings_stale(emulator, bus_name):
 
 
 def test_device_zeroes_outputs_without_host_heartbeat(emulator, bus_name):
-    b = backend(bus_name, device_timeout_ms=100)
+    # 250 ms: 25 command periods of margin, so a loaded machine's scheduling gap does not
+    # look like a stalled host (100 ms tripped once in a CI run on 2 shared cores).
+    b = backend(bus_name, device_timeout_ms=250)
     try:
         run(b, 0.3, {"left": 0.4})
         assert emulator.state(0)[0] == pytest.approx(0.4, abs=1e-3)
-        time.sleep(0.3)  # the host stalls: no heartbeat, no command
+        time.sleep(0.75)  # the host stalls: no heartbeat, no command
         assert not emulator.outputs_on() and emulator.state(0)[0] == 0.0
         sample = run(b, 0.2, {"left": 0.4})[-1]
         assert sample.actuators["left"].current_a == pytest.approx(0.4, abs=1e-3)  # resumed
