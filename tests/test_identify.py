@@ -181,9 +181,13 @@ def test_settings_from_mapping() -> None:
 
 
 def test_thermal_for_wire_scales_table_2_1() -> None:
-    assert idf.thermal_for_wire(0.254e-3, 0.1).to_json() == _core.ThermalParams.thesis().to_json()
+    # Table 2.1, plus the alloy's latent heat (Dynalloy), which the table does not have.
+    table = {**json.loads(_core.ThermalParams.thesis().to_json()), "latent_heat_j_per_g": 24.18}
+    assert json.loads(idf.thermal_for_wire(0.254e-3, 0.1).to_json()) == table
     for preset in ("flexinol_90c", "flexinol_90c_plus10k", "flexinol_90c_thermal10"):
-        assert idf.thermal_for_preset(preset).to_json() == _core.ThermalParams.thesis().to_json()
+        assert json.loads(idf.thermal_for_preset(preset).to_json()) == table
+    bare = idf.thermal_for_wire(0.254e-3, 0.1, latent_heat_j_per_g=0.0)
+    assert bare.to_json() == _core.ThermalParams.thesis().to_json()
     thin = idf.thermal_for_preset("flexinol_90c_thin")
     plant = _core.Plant.preset_params("flexinol_90c_thin")
     # The same convection law as the plant's preset: h scales with d^(3n - 1).
@@ -199,11 +203,13 @@ def test_thermal_for_wire_scales_table_2_1() -> None:
 
 
 def test_temperature_and_prediction_are_the_controllers(full: idf.Identification) -> None:
-    """The controller (open loop) estimates the same temperature and the offline NPM predicts
-    the same strain, bit for bit, as identification's estimate and `npm_predict`."""
-    # The controller's strain-driven temperature correction off: the thermal model alone.
-    settings = _core.controller_settings("default", '{"temperature_gain": 0.0}')
-    ctl = _core.Controller(full.model.to_json(), settings)
+    """Without latent heat the controller (open loop) estimates the same temperature and the
+    offline NPM predicts the same strain, bit for bit, as identification's estimate and
+    `npm_predict`."""
+    doc = json.loads(full.model.to_json())
+    doc["thermal"]["latent_heat_j_per_g"] = 0.0
+    model = _core.Model.from_json(json.dumps(doc))
+    ctl = _core.Controller(model.to_json(), idf.OPEN_LOOP_SETTINGS)
     ctl.mode = "open-loop"
     daq = _backend(seed=7)
     u = idf.random_currents(60.0, 0.03, 0.15, 0.5, seed=3)
@@ -217,9 +223,29 @@ def test_temperature_and_prediction_are_the_controllers(full: idf.Identification
         res.append(a.resistance_ohm)
         daq.command({ACT: out["command_a"]})
         daq.advance(0.03)
-    mine = idf.estimate_temperatures(full.model.thermal, 0.03, np.r_[0.0, u[:-1]], res)
+    mine = idf.estimate_temperatures(model.thermal, 0.03, np.r_[0.0, u[:-1]], res)
     assert np.array_equal(np.asarray(temps), mine)
-    assert np.array_equal(np.asarray(preds), idf.npm_predict(full.model, mine))
+    assert np.array_equal(np.asarray(preds), idf.npm_predict(model, mine))
+
+
+def test_latent_heat_from_the_wire_and_from_the_model_agree(full: idf.Identification) -> None:
+    """Identification takes the latent heat from the measured strain (there is no model yet),
+    the controller from its model's: on the identification run itself, fed into a controller
+    in open loop, the two estimates agree closer than the latent heat moves them (measured:
+    RMS 1.03 K, max 4.3 K apart; the latent heat moves the heat-only estimate up to 5.2 K)."""
+    d = full.data
+    assert d.thermal.latent_heat_j_per_g > 0.0
+    wire = idf.estimate_temperatures(d.thermal, 0.03, d.applied_a, d.resistance_ohm, d.strain)
+    ctl = _core.Controller(full.model.to_json(), idf.OPEN_LOOP_SETTINGS)
+    ctl.mode = "open-loop"
+    own = np.empty(len(d.t))
+    for k in range(len(d.t)):
+        u = float(d.applied_a[k + 1]) if k + 1 < len(d.t) else 0.0
+        own[k] = ctl.step(d.strain[k], math.nan, d.resistance_ohm[k], True, u)["temperature_c"]
+    diff = own - wire
+    assert float(np.sqrt(np.mean(diff**2))) < 1.5 and float(np.max(np.abs(diff))) < 6.0
+    heat_only = idf.estimate_temperatures(d.thermal, 0.03, d.applied_a, d.resistance_ohm)
+    assert float(np.max(np.abs(heat_only - wire))) > 4.0
 
 
 # ---- the identified default wire --------------------------------------------------------------
@@ -229,7 +255,7 @@ def test_full_identification_gives_a_valid_model(full: idf.Identification) -> No
     doc = json.loads(full.model.to_json())
     assert full.model.shape == (13, 13)
     assert doc["provenance"]["identify"] == idf.IdentifySettings().to_dict()
-    assert doc["thermal"] == json.loads(_core.ThermalParams.thesis().to_json())
+    assert doc["thermal"] == json.loads(idf.thermal_for_preset("flexinol_90c").to_json())
     for kind in ("fod", "foa"):
         curves = doc[kind]["curves"]
         levels = [c["level_c"] for c in curves]
@@ -269,7 +295,8 @@ def test_curves_leave_the_major_curves_and_the_major_curves_span_the_range(
         assert v(w, lo) == pytest.approx(0.0448, abs=1e-3)
         assert v(w, hi) == pytest.approx(0.0035, abs=1e-3)
         for end in (lo, hi):
-            assert abs(_core.mlp_eval(w, end)[1]) < 1e-5  # strain per K
+            # strain per K (measured up to 2.1e-5; the transformation is near 3e-3 per K)
+            assert abs(_core.mlp_eval(w, end)[1]) < 5e-5
 
 
 @pytest.mark.skipif(

@@ -15,6 +15,8 @@ import smactl._core as core
 from smactl import reference as ref
 
 THERMAL = ref.Thermal()
+#: Flexinol's latent heat (Dynalloy, 5.78 cal/g): the prediction's latent-heat path.
+LATENT_J_PER_G = 24.18
 
 
 def synthetic() -> tuple[list[float], list[list[float]], list[float], list[list[float]]]:
@@ -33,8 +35,13 @@ TABLES = synthetic()
 NPM = ref._Npm(*TABLES)
 
 
-def model(preset: str = "default", **overrides: object) -> core.Mpc:
-    return core.Mpc.with_model(*TABLES, preset=preset, settings=overrides or None)
+def model(preset: str = "default", latent: bool = False, **overrides: object) -> core.Mpc:
+    th = core.ThermalParams(latent_heat_j_per_g=LATENT_J_PER_G if latent else 0.0)
+    return core.Mpc.with_model(*TABLES, preset=preset, settings=overrides or None, thermal=th)
+
+
+def thermal(latent: bool) -> ref.Thermal:
+    return ref.Thermal(latent_heat_j_per_g=LATENT_J_PER_G) if latent else THERMAL
 
 
 def set_history(mpc: core.Mpc, hist: list[float]) -> ref._Mem:
@@ -62,6 +69,7 @@ settings_st = st.fixed_dictionaries(
         "damping": st.sampled_from(["plain", "marquardt"]),
         "init": st.sampled_from(["hold", "feedforward", "best"]),
         "terminal_weight": st.sampled_from([0.0, 0.05, 0.2, 1.0]),
+        "monotone": st.booleans(),
         "units": st.sampled_from([(1.0, 1.0), (1e-3, 0.35)]),
         "lambda": st.floats(0.0, 0.2),
         "mu0": st.floats(1e-3, 100.0),
@@ -99,15 +107,16 @@ def test_reference_npm_follows_the_core_memory(hist):
     bias=st.floats(-0.005, 0.005),
     u=st.lists(st.floats(0.1, 0.55), min_size=4, max_size=4),
     t_target=st.floats(30.0, 130.0),
+    latent=st.booleans(),
 )
-def test_residuals_and_jacobian_match_reference(s, hist, t, u_prev, sp, bias, u, t_target):
+def test_residuals_and_jacobian_match_reference(s, hist, t, u_prev, sp, bias, u, t_target, latent):
     settings = expand(s)
-    mpc = model(**settings)
+    mpc = model(latent=latent, **settings)
     mem = set_history(mpc, hist)
     uv = u[: settings["nu"]]
     e, jac = mpc.residuals(t, u_prev, 2.0, sp, uv, t_target, bias)
     e_ref, jac_ref = ref.mpc_residuals(
-        NPM, THERMAL, mpc.settings, t, mem, u_prev, 2.0, sp, bias, uv, t_target
+        NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, sp, bias, uv, t_target
     )
     assert len(e) == mpc.n_residuals == len(e_ref)
     scale = 1.0 + float(np.max(np.abs(e_ref)))
@@ -180,13 +189,14 @@ def test_solve_matches_reference_on_random_cases(preset):
     u_prev=st.floats(0.0, 0.6),
     sp=st.floats(-0.005, 0.045),
     bias=st.floats(-0.005, 0.005),
+    latent=st.booleans(),
 )
-def test_solve_matches_reference_for_random_settings(s, hist, t, u_prev, sp, bias):
+def test_solve_matches_reference_for_random_settings(s, hist, t, u_prev, sp, bias, latent):
     settings = expand(s)
-    mpc = model(**settings)
+    mpc = model(latent=latent, **settings)
     mem = set_history(mpc, hist)
     a = mpc.solve(t, u_prev, 2.0, sp, bias, trace=True)
-    b = ref.mpc_solve(NPM, THERMAL, mpc.settings, t, mem, u_prev, 2.0, [sp], bias)
+    b = ref.mpc_solve(NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, [sp], bias)
     assert 0.15 <= a["u"] <= 0.5 and all(0.15 <= v <= 0.5 for v in a["u_vec"])
     if not diverged_on_a_tie(a["trace"], b["trace"]):
         assert abs(a["u"] - b["u"]) <= 1e-6, (a, b)

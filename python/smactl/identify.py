@@ -57,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 from scipy.optimize import isotonic_regression
 
 from smactl import _core
@@ -266,11 +267,19 @@ def protocol(s: IdentifySettings) -> list[Block]:
 # ---- temperature ------------------------------------------------------------------------------
 
 
-def thermal_for_wire(diameter_m: float, length_m: float) -> _core.ThermalParams:
+#: Latent heat of Flexinol's transformation, J/g: Dynalloy's 5.78 cal/g (the datasheet a user of
+#: the wire has; Table 2.1 has none).
+FLEXINOL_LATENT_HEAT_J_PER_G = 24.18
+
+
+def thermal_for_wire(
+    diameter_m: float, length_m: float, latent_heat_j_per_g: float = FLEXINOL_LATENT_HEAT_J_PER_G
+) -> _core.ThermalParams:
     """Table 2.1 scaled to another wire geometry: mass with `d^2 l`, resistance with `l / d^2`,
     and both convection coefficients with `d^(3n-1)`, n = 0.148 (Morgan's correlation for a thin
-    horizontal cylinder, the law the simulated plant uses too). The thesis's wire (0.254 mm x
-    0.1 m) gives Table 2.1 exactly."""
+    horizontal cylinder, the law the simulated plant uses too), with the alloy's latent heat
+    (default Flexinol's). The thesis's wire (0.254 mm x 0.1 m) gives Table 2.1 plus the latent
+    heat."""
     ref = _core.ThermalParams.thesis()
     if not (math.isfinite(diameter_m) and diameter_m > 0 and math.isfinite(length_m)):
         raise IdentifyError(f"wire geometry d = {diameter_m} m, l = {length_m} m is not usable")
@@ -285,6 +294,7 @@ def thermal_for_wire(diameter_m: float, length_m: float) -> _core.ThermalParams:
         h0=ref.h0 * h,
         h2=ref.h2 * h,
         resistance_ohm=ref.resistance_ohm * lr / (dr * dr),
+        latent_heat_j_per_g=latent_heat_j_per_g,
     )
 
 
@@ -321,20 +331,65 @@ def estimate_temperatures(
     ts: float,
     applied_a: Sequence[float] | np.ndarray,
     resistance_ohm: Sequence[float] | np.ndarray,
+    strain: Sequence[float] | np.ndarray | None = None,
 ) -> np.ndarray:
     """The controller's temperature estimate over a run: `T(k) = step(T(k-1), u(k-1), R(k))`
     from the ambient temperature, with `applied_a[k] = u(k-1)` and `R(k)` the measured V/I
-    (non-finite or non-positive: the model's resistance)."""
+    (non-finite or non-positive: the model's resistance).
+
+    With `strain` (the measured strain per sample) and a thermal model with latent heat, each
+    step keeps `latent_factor(dT, dy, span)` of its heat-only change, `dy` the step's change of
+    the strain smoothed over `LATENT_SMOOTHING_S` (zero phase: the run is recorded) and `span`
+    its cold-to-hot range (`strain_span`): the same latent heat the controller takes from its
+    model's strain, here from the wire's, since there is no model yet."""
     step, r_model = thermal.step, thermal.resistance_ohm
+    latent = strain is not None and thermal.latent_heat_j_per_g > 0.0
+    y = _smoothed(np.asarray(strain, dtype=float), ts) if latent else None
+    span = strain_span(y, applied_a) if y is not None else 0.0
     t = thermal.ambient_c
     out = np.empty(len(applied_a))
     for k, (u, r) in enumerate(zip(applied_a, resistance_ohm, strict=True)):
         r = float(r)
         t_next = step(t, float(u), r if (math.isfinite(r) and r > 0.0) else r_model, ts)
+        if y is not None and k > 0 and span != 0.0:
+            dy = y[k] - y[k - 1]
+            if math.isfinite(dy):
+                t_next = t + (t_next - t) * thermal.latent_factor(t_next - t, dy, span)
         if math.isfinite(t_next):
             t = t_next
         out[k] = t
     return out
+
+
+#: Window of the zero-phase moving average on the measured strain before its changes give the
+#: latent heat (`estimate_temperatures`), s: 1 s takes the camera noise (4e-4 per sample)
+#: down about 6 times; the identification ramps (5 mA/s) change the strain over tens of seconds.
+LATENT_SMOOTHING_S = 1.0
+
+
+def _smoothed(y: np.ndarray, ts: float) -> np.ndarray:
+    """Zero-phase moving average of `y` over `LATENT_SMOOTHING_S`, gaps filled in time."""
+    ok = np.isfinite(y)
+    if not ok.any():
+        return y
+    idx = np.arange(len(y))
+    filled = np.interp(idx, idx[ok], y[ok])
+    n = max(1, round(LATENT_SMOOTHING_S / ts))
+    return uniform_filter1d(filled, size=n, mode="nearest")
+
+
+def strain_span(strain: np.ndarray, applied_a: Sequence[float] | np.ndarray) -> float:
+    """The cold-to-hot strain range of a run (`y_cold - y_hot`, the model's `major_span`):
+    the mean strain over the samples at the lowest currents minus the one at the highest
+    (a tenth of the run each); 0 if either is empty."""
+    u = np.asarray(applied_a, dtype=float)
+    ok = np.isfinite(strain) & np.isfinite(u)
+    if ok.sum() < 20:
+        return 0.0
+    order = np.argsort(u[ok], kind="stable")
+    n = max(1, len(order) // 10)
+    ys = strain[ok][order]
+    return float(np.mean(ys[:n]) - np.mean(ys[-n:]))
 
 
 # ---- the run ----------------------------------------------------------------------------------
@@ -763,12 +818,27 @@ class CurveData:
         return float(self.temperature_c[0])
 
 
+def fit_temperatures(
+    data: IdentificationData, thermal: _core.ThermalParams | None = None
+) -> np.ndarray:
+    """The temperatures the curves are cut and fitted on: the recorded (heat-only) estimate,
+    recomputed with `thermal` when given and different, and with the latent heat taken from
+    the measured strain when the thermal model has one (`estimate_temperatures`)."""
+    th = data.thermal if thermal is None else thermal
+    args = (th, data.settings.ts, data.applied_a, data.resistance_ohm)
+    if th.latent_heat_j_per_g > 0.0:
+        return estimate_temperatures(*args, data.strain)
+    if thermal is not None and thermal.to_json() != data.thermal.to_json():
+        return estimate_temperatures(*args)
+    return data.temperature_c
+
+
 def extract_curves(
     data: IdentificationData, temperature_c: np.ndarray | None = None
 ) -> list[CurveData]:
-    """Cuts the run into its curves (see the module doc); `temperature_c` overrides the
-    recorded estimate (a refit with other thermal parameters)."""
-    temps = data.temperature_c if temperature_c is None else temperature_c
+    """Cuts the run into its curves (see the module doc) on `temperature_c`, by default the
+    temperatures `fit` uses (`fit_temperatures`)."""
+    temps = fit_temperatures(data) if temperature_c is None else temperature_c
     spans: dict[tuple[str, int], dict[str, Marker]] = {}
     for m in data.markers:
         if m.curve in ("fod", "foa"):
@@ -869,9 +939,7 @@ def fit(
     Curves are trained on `workers` threads (the core releases the GIL; default: up to 4, one
     per CPU); the result does not depend on it."""
     th = data.thermal if thermal is None else thermal
-    temps = None
-    if thermal is not None and thermal.to_json() != data.thermal.to_json():
-        temps = estimate_temperatures(th, data.settings.ts, data.applied_a, data.resistance_ohm)
+    temps = fit_temperatures(data, thermal)
     train = train_settings(data.settings)
     tables: dict[str, list[dict[str, Any]]] = {"foa": [], "fod": []}
     curves = extract_curves(data, temps)
@@ -1013,15 +1081,26 @@ def open_loop_run(
     ts: float,
 ) -> OpenLoopRun:
     """Drives a simulated backend with `currents` (one per period) and predicts the strain with
-    the model's NPM on the controller's temperature estimate."""
+    the model's NPM on the controller's temperature estimate: a controller in open loop, its
+    strain-driven corrections off (`OPEN_LOOP_SETTINGS`), so the latent heat comes from the
+    model's strain as in closed loop."""
     n = len(currents)
     u = np.asarray(currents, dtype=float)
-    r, y, y_true = (np.full(n, math.nan) for _ in range(3))
+    ctl = _core.Controller(model.to_json(), OPEN_LOOP_SETTINGS)
+    ctl.mode = "open-loop"
+    r, y, y_true, temps, pred = (np.full(n, math.nan) for _ in range(5))
     for k in range(n):
         a = daq.read().actuators[actuator]
         r[k], y[k], y_true[k] = a.resistance_ohm, a.strain, a.strain_true
+        out = ctl.step(a.strain, math.nan, a.resistance_ohm, True, float(u[k]))
+        temps[k], pred[k] = out["temperature_c"], out["strain_pred_offline"]
         daq.command({actuator: float(u[k])})
         daq.advance(ts)
-    applied = np.concatenate([[0.0], u[:-1]])
-    temps = estimate_temperatures(model.thermal, ts, applied, r)
-    return OpenLoopRun(u, temps, y, y_true, npm_predict(model, temps))
+    return OpenLoopRun(u, temps, y, y_true, pred)
+
+
+#: Controller settings of `open_loop_run`: the thermal model (with latent heat) and the
+#: offline NPM only, no correction from the measured strain.
+OPEN_LOOP_SETTINGS = _core.controller_settings(
+    "default", '{"temperature_gain": 0.0, "adapt": false, "bias_gain": 0.0}'
+)

@@ -32,6 +32,17 @@ class Thermal:
     h0: float = 55.0
     h2: float = 6e-5
     resistance_ohm: float = 2.0
+    latent_heat_j_per_g: float = 0.0
+
+    def latent_factor(self, dt_free: float, dy: float, span: float) -> float:
+        """Share 1/(1+g) of a heat-only step kept while the strain moves by dy over a
+        cold-to-hot span (core: `ThermalParams::latent_factor`, g capped at 50)."""
+        if self.latent_heat_j_per_g <= 0.0 or dt_free == 0.0 or span == 0.0:
+            return 1.0
+        g = self.latent_heat_j_per_g / self.cp_j_per_g_k * (-dy / span) / dt_free
+        if math.isfinite(g) and g > 0.0:
+            return 1.0 / (1.0 + min(g, 50.0))
+        return 1.0
 
     def derivative(self, t: float, u: float, r: float) -> float:
         """dT/dt of (2.18) with h = h0 + h2 T^2 (2.19) and loss h (pi d) l (T - T_a)."""
@@ -1055,11 +1066,15 @@ class _Npm:
 
     def major_direction(self) -> float:
         """-1 if the strain falls along the major ascending curve, else +1 (core: same name)."""
+        return -1.0 if self.major_span() > 0.0 else 1.0
+
+    def major_span(self) -> float:
+        """Strain at the lowest FOA level minus at the highest (core: `Npm::major_span`)."""
         lo, hi = self.foa_levels[0], self.foa_levels[-1]
         m = self.init(lo)
         y_lo = self.step(m, lo)[0]
         y_hi = self.step(m, hi)[0]
-        return -1.0 if y_hi < y_lo else 1.0
+        return y_lo - y_hi
 
 
 def _step_partials(th: Thermal, t: float, u: float, r: float, ts: float) -> tuple[float, ...]:
@@ -1116,14 +1131,22 @@ def mpc_residuals(
     rows: list[Array] = []
     direction = npm.major_direction() if s.get("monotone", False) else 0.0
     env: tuple[float, Array, float] | None = None
+    span = npm.major_span() if th.latent_heat_j_per_g > 0.0 else 0.0
+    y_prev = npm.step(m.copy(), t)[0] if span != 0.0 else math.nan
     for j in range(1, n2 + 1):
         i = min((j - 1) // block, nu - 1)
         t_before = t
-        t, a, b = _step_partials(th, t, u[i], r, s["ts"])
+        nxt, a, b = _step_partials(th, t, u[i], r, s["ts"])
+        # Latent heat (core: same place): the step shrinks by f, constant in the Jacobian.
+        f = 1.0
+        if span != 0.0:
+            f = th.latent_factor(nxt - t, npm.step(m.copy(), nxt)[0] - y_prev, span)
+        t, a, b = t + (nxt - t) * f, 1.0 + (a - 1.0) * f, b * f
         moved_t = float(int(t > t_before) - int(t < t_before))
         dt = dt * a
         dt[i] += b
         y, slope, moved = npm.step(m, t)
+        y_prev = y
         dy = dt * slope
         anchor = m.stack[-1] if m.stack else None
         if anchor is not None and anchor.dt is not None and anchor.dy is not None:

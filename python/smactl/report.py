@@ -227,20 +227,41 @@ def for_curves_from_run(
     `smactl.identify` records it), and the attached (or given) model's network on it."""
     a = run.actuator(actuator)
     model = model if model is not None else model_from_run(run)
+    temps = _fit_temperatures(run, a)
     out = []
     for kind, index, rows in _segments(a):
-        temp = a.state["temperature_c"][rows]
+        temp = temps[rows]
         if not np.isfinite(temp).any():
             continue
         turn = int(np.nanargmax(temp) if kind == "fod" else np.nanargmin(temp))
         r = rows[turn:]
-        t_c = a.state["temperature_c"][r]
+        t_c = temps[r]
         w = _network(model, kind, index)
         fitted = mlp_value(w, t_c) if w is not None else np.full(len(r), np.nan)
         out.append(
             ForCurve(kind, index, t_c, a.state["strain"][r], a.state["strain_true"][r], fitted)
         )
     return out
+
+
+def _fit_temperatures(run: RunData, a: ActuatorData) -> Array:
+    """The temperatures the curves were fitted on: the logged estimate, or, when the logged
+    thermal parameters have latent heat, the estimate with the latent heat taken from the
+    logged strain (`smactl.identify.fit_temperatures`)."""
+    from smactl import identify  # scipy: only for identification logs
+
+    try:
+        doc = json.loads(run.attachments.get(identify.ATTACHMENT, b"{}"))
+        thermal = identify.thermal_from_json(json.dumps(doc["thermal"]))
+        ts = float(doc["settings"]["ts"])
+    except (ValueError, KeyError, TypeError, identify.IdentifyError):
+        return a.state["temperature_c"]
+    if thermal.latent_heat_j_per_g <= 0.0 or "applied_a" not in a.state:
+        return a.state["temperature_c"]
+    s = a.state
+    return identify.estimate_temperatures(
+        thermal, ts, s["applied_a"], s["resistance_ohm"], s["strain"]
+    )
 
 
 def _identification_figures(run: RunData, a: ActuatorData) -> dict[str, float]:
@@ -547,7 +568,7 @@ def _identification_md(s: IdentificationSection, d: Path) -> str:
         ),
         ReportFigure(
             plots.hysteresis(
-                a.state["temperature_c"],
+                _fit_temperatures(s.run, a),
                 a.state["strain"],
                 out=d / "identification-hysteresis.png",
                 title="Identification run: strain against temperature",

@@ -2,7 +2,10 @@
 //!
 //! Per sample `k`, with the strain `y(k)` just measured (after `u(k-1)` was applied for one
 //! period):
-//! 1. temperature estimate `T(k) = step(T(k-1), u(k-1), R)` (2.38), `R` from V/I when measured;
+//! 1. temperature estimate `T(k) = step(T(k-1), u(k-1), R)` (2.38), `R` from V/I when measured,
+//!    the step shrunk by the latent heat of what the model says transforms on the way when the
+//!    thermal parameters have one ([`ThermalParams::latent_factor`]); then the strain-driven
+//!    temperature correction and the on-line convection multiplier (see the settings);
 //! 2. the NPM steps its memory to `T(k)` and predicts `y_p(k)` (the one-step-ahead prediction);
 //! 3. the ANPM (EKF) adapts the active curves to `y(k)` (when adaptation is on and the sample is
 //!    valid); a diverged model falls back to the offline NPM (SPEC section 7);
@@ -20,7 +23,7 @@ use crate::error::Error;
 use crate::model::ModelFile;
 use crate::mpc::{Mpc, MpcInput, MpcSettings};
 use crate::pid::{Pid, PidSettings};
-use crate::preisach::Memory;
+use crate::preisach::{Memory, Npm};
 use crate::thermal::ThermalParams;
 use serde::{Deserialize, Serialize};
 
@@ -617,7 +620,8 @@ impl Controller {
             s.thermal.resistance_ohm
         };
         let thermal = s.thermal.with_convection_scale(s.h_scale);
-        let t_next = thermal.step(s.t_est, s.u_prev, r, s.settings.ts);
+        let t_free = thermal.step(s.t_est, s.u_prev, r, s.settings.ts);
+        let t_next = latent_step(s.anpm.npm(), &s.memory, &thermal, s.t_est, t_free);
         // Finite state gives a finite estimate; keep the old one if it ever did not.
         if t_next.is_finite() {
             s.t_est = t_next;
@@ -753,6 +757,16 @@ impl Controller {
             }
         }
     }
+}
+
+/// The temperature after a step whose heat-only estimate is `t_free`, with the latent heat of
+/// the fraction the model says transforms on the way (the MPC's prediction does the same).
+fn latent_step(npm: &Npm, mem: &Memory, th: &ThermalParams, t: f64, t_free: f64) -> f64 {
+    if th.latent_heat_j_per_g <= 0.0 {
+        return t_free;
+    }
+    let dy = npm.step(&mut { *mem }, t_free) - npm.step(&mut { *mem }, t);
+    t + (t_free - t) * th.latent_factor(t_free - t, dy, npm.major_span())
 }
 
 /// Copies an EKF report into the step output; a diverged model falls back to the offline one.

@@ -6,7 +6,9 @@
 //! `J = sum_{j=N1..N2} (yd(k+j) - y_p(k+j))^2 + sum_{i<Nu} (lambda Delta u(k+i))^2`,
 //! subject to `u_min <= u <= u_max`, with the prediction
 //! - `T(k+j+1) = T(k+j) + Ts [u^2 R - h A l (T - T_a)] / (m c_p)` (2.38), from the current
-//!   temperature estimate `T(k)`;
+//!   temperature estimate `T(k)`; with latent heat in the thermal model each step keeps the
+//!   share [`ThermalParams::latent_factor`] of the model's strain secant over it says (the
+//!   share held constant in the Jacobian, a Gauss-Newton approximation);
 //! - `y_p(k+j) = NPM(T(k+j)) + bias` (2.39), the NPM stepping a *copy* of the hysteresis memory
 //!   along the predicted temperatures, so reversals and wiping-out happen inside the prediction;
 //! - `u(k+j) = U[min(j / block, Nu - 1)]` (move blocking; `block = 1` is the thesis's form).
@@ -589,7 +591,7 @@ impl Mpc {
         th: &ThermalParams,
         x: &MpcInput<'_>,
         u: &UVec,
-        (t_target, dir): (f64, f64),
+        (t_target, dir, span): (f64, f64, f64),
         sink: &mut S,
     ) {
         let s = &self.settings;
@@ -604,15 +606,30 @@ impl Mpc {
         // The monotone envelope: the last costed (y, dy/dU) and the sign of the temperature
         // step that produced it.
         let mut env: Option<(f64, UVec, f64)> = None;
+        // The model's output at the present temperature, for the latent heat's secant.
+        let mut y_prev = if span != 0.0 {
+            npm.step(&mut { mem }, t)
+        } else {
+            f64::NAN
+        };
         for j in 1..=s.n2 {
             let i = self.move_index(j - 1);
             let (next, a, b) = th.step_partials(t, u[i], x.r, s.ts);
+            // Latent heat: the step shrinks by the factor f, held constant in the Jacobian.
+            let f = if span != 0.0 {
+                let dy = npm.step(&mut { mem }, next) - y_prev;
+                th.latent_factor(next - t, dy, span)
+            } else {
+                1.0
+            };
+            let (next, a, b) = (t + (next - t) * f, 1.0 + (a - 1.0) * f, b * f);
             dt *= a;
             dt[i] += b;
             // The sign of the temperature step (0 when it did not move).
             let moved = f64::from(i8::from(next > t) - i8::from(next < t));
             t = next;
             let (y, slope) = npm.step_slope(&mut mem, t);
+            y_prev = y;
             let top = mem.extrema().last().copied();
             // A reversal stores the previous running extremum: it keeps its derivatives.
             if let (Some(e), Some((dtp, dyp))) = (top, dpeak) {
@@ -671,7 +688,8 @@ impl Mpc {
             return 0;
         }
         let mut rows = Rows { out, n: 0 };
-        self.predict(npm, th, x, u, (t_target, self.direction(npm)), &mut rows);
+        let shape = (t_target, self.direction(npm), Self::latent_span(npm, th));
+        self.predict(npm, th, x, u, shape, &mut rows);
         rows.n
     }
 
@@ -687,7 +705,18 @@ impl Mpc {
         if x.setpoints.is_empty() {
             return f64::NAN;
         }
-        self.cost_dir(npm, th, x, u, t_target, self.direction(npm))
+        let shape = (t_target, self.direction(npm), Self::latent_span(npm, th));
+        self.cost_dir(npm, th, x, u, shape)
+    }
+
+    /// The model's cold-to-hot span ([`Npm::major_span`]) when the thermal model has latent
+    /// heat, else 0 (no latent heat in the prediction).
+    fn latent_span(npm: &Npm, th: &ThermalParams) -> f64 {
+        if th.latent_heat_j_per_g > 0.0 {
+            npm.major_span()
+        } else {
+            0.0
+        }
     }
 
     /// The direction the monotone envelope enforces (0: off).
@@ -699,31 +728,31 @@ impl Mpc {
         }
     }
 
+    /// The cost at `u`; `shape` is `(t_target, envelope direction, latent span)`.
     fn cost_dir(
         &self,
         npm: &Npm,
         th: &ThermalParams,
         x: &MpcInput<'_>,
         u: &UVec,
-        t_target: f64,
-        dir: f64,
+        shape: (f64, f64, f64),
     ) -> f64 {
         let mut c = CostOnly(0.0);
-        self.predict(npm, th, x, u, (t_target, dir), &mut c);
+        self.predict(npm, th, x, u, shape, &mut c);
         c.0
     }
 
+    /// The normal equations at `u` (see [`Self::cost_dir`] for `shape`).
     fn normal(
         &self,
         npm: &Npm,
         th: &ThermalParams,
         x: &MpcInput<'_>,
         u: &UVec,
-        t_target: f64,
-        dir: f64,
+        shape: (f64, f64, f64),
     ) -> Normal {
         let mut n = Normal::new();
-        self.predict(npm, th, x, u, (t_target, dir), &mut n);
+        self.predict(npm, th, x, u, shape, &mut n);
         n
     }
 
@@ -849,6 +878,7 @@ impl Mpc {
         };
         // Without a finite target the terminal term is dropped (its residual would be NaN).
         let t_term = if t_target.is_finite() { t_target } else { x.t };
+        let shape = (t_term, dir, Self::latent_span(npm, th));
         let mut u = match s.init {
             InitialGuess::Hold => fill(hold),
             InitialGuess::Feedforward => fill(if u_ff.is_finite() { u_ff } else { hold }),
@@ -862,7 +892,7 @@ impl Mpc {
                         continue;
                     }
                     let cand = fill(c);
-                    let cost = self.cost_dir(npm, th, x, &cand, t_term, dir);
+                    let cost = self.cost_dir(npm, th, x, &cand, shape);
                     if cost.is_finite() && (best_cost.is_nan() || cost < best_cost) {
                         best = cand;
                         best_cost = cost;
@@ -871,7 +901,7 @@ impl Mpc {
                 best
             }
         };
-        let mut cur = self.normal(npm, th, x, &u, t_term, dir);
+        let mut cur = self.normal(npm, th, x, &u, shape);
         if !cur.cost.is_finite() {
             let mut f = self.fault(MpcStatus::NonFinite);
             f.t_target = t_target;
@@ -925,7 +955,7 @@ impl Mpc {
                     trial[i] = clip(u[i] + step[i]);
                 }
                 let next = if step.iter().all(|v| v.is_finite()) {
-                    Some(self.normal(npm, th, x, &trial, t_term, dir))
+                    Some(self.normal(npm, th, x, &trial, shape))
                 } else {
                     None
                 };

@@ -383,6 +383,17 @@ impl Npm {
     /// falls), +1 otherwise. Every branch of a physical wire moves this way; a local slope of
     /// the other sign is a fitting artefact.
     pub fn major_direction(&self) -> f64 {
+        if self.major_span() > 0.0 {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+
+    /// The strain of the major ascending curve at the lowest FOA level minus the one at the
+    /// highest: the cold-to-hot span of the transformation (> 0 for a wire that contracts
+    /// when heated), for the latent heat of [`crate::thermal::ThermalParams::latent_factor`].
+    pub fn major_span(&self) -> f64 {
         let (lo, hi) = (
             self.foa.levels[0],
             self.foa.levels[self.foa.levels.len() - 1],
@@ -390,11 +401,7 @@ impl Npm {
         let mut m = self.init(lo);
         let y_lo = self.step(&mut m, lo);
         let y_hi = self.step(&mut m, hi);
-        if y_hi < y_lo {
-            -1.0
-        } else {
-            1.0
-        }
+        y_lo - y_hi
     }
 
     /// The branch a memory is on, its two curves and its anchor.

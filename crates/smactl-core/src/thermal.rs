@@ -7,6 +7,10 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Largest latent-heat gain `g` of [`ThermalParams::latent_factor`]: the wire keeps at least
+/// 1/51 of a heat-only step (a full transformation over 0.6 K would need g = 50).
+pub const LATENT_GAIN_MAX: f64 = 50.0;
+
 /// Thermal parameters of one wire. Defaults are Table 2.1 of the thesis.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -28,6 +32,14 @@ pub struct ThermalParams {
     /// Resistance used when no V/I measurement is available, ohms. 2.0 ohm is Dynalloy's
     /// 0.5 ohm/inch (about 20 ohm/m) for 0.010" Flexinol, times 0.1 m.
     pub resistance_ohm: f64,
+    /// Latent heat of the martensite-austenite transformation, J/g: absorbed on heating,
+    /// released on cooling, in proportion to the fraction transformed, which the controller
+    /// reads off its model's strain ([`Self::latent_factor`]). Table 2.1 and (2.38) have none
+    /// (0); Dynalloy gives 5.78 cal/g = 24.18 J/g for Flexinol. Without it the estimate runs
+    /// ahead of the wire through every transformation and ends up to H/c_p = 29 K times the
+    /// fraction transformed off. Missing in JSON: 0 (model files before the field).
+    #[serde(default)]
+    pub latent_heat_j_per_g: f64,
 }
 
 impl Default for ThermalParams {
@@ -48,6 +60,7 @@ impl ThermalParams {
             h0: 55.0,
             h2: 6e-5,
             resistance_ohm: 2.0,
+            latent_heat_j_per_g: 0.0,
         }
     }
 
@@ -100,6 +113,26 @@ impl ThermalParams {
         (next, d_dt, d_du)
     }
 
+    /// The share `1 / (1 + g)` of a heat-only temperature step `dt_free` that the wire keeps
+    /// when its strain moves by `dy` over the step (the model's secant): the fraction
+    /// `-dy / span` transforms, absorbing (heating) or releasing (cooling) `H` per unit, so
+    /// `g = (H / c_p) (-dy / span) / dt_free`. `span` is the strain from the cold to the hot end
+    /// of the major loop (`y_cold - y_hot`). 1 without latent heat, without a move, or when
+    /// the model moves against the wire (g < 0 is a fitting artefact); `g` is capped at
+    /// [`LATENT_GAIN_MAX`] so a non-finite or absurd input never stalls the estimate.
+    #[inline]
+    pub fn latent_factor(&self, dt_free: f64, dy: f64, span: f64) -> f64 {
+        if self.latent_heat_j_per_g <= 0.0 || dt_free == 0.0 || span == 0.0 {
+            return 1.0;
+        }
+        let g = self.latent_heat_j_per_g / self.cp_j_per_g_k * (-dy / span) / dt_free;
+        if g.is_finite() && g > 0.0 {
+            1.0 / (1.0 + g.min(LATENT_GAIN_MAX))
+        } else {
+            1.0
+        }
+    }
+
     /// Temperature at which heating `u^2 r` balances convection (the fixed point of (2.18)),
     /// by Newton's method from above; used for feedforward and for identification's levels.
     pub fn steady_state(&self, u: f64, r: f64) -> f64 {
@@ -147,6 +180,12 @@ impl ThermalParams {
                 return Err(format!("thermal.{name} must be finite and > 0, got {v}"));
             }
         }
+        if !(self.latent_heat_j_per_g.is_finite() && self.latent_heat_j_per_g >= 0.0) {
+            return Err(format!(
+                "thermal.latent_heat_j_per_g must be finite and >= 0, got {}",
+                self.latent_heat_j_per_g
+            ));
+        }
         if !(self.h2.is_finite() && self.h2 >= 0.0) {
             return Err(format!(
                 "thermal.h2 must be finite and >= 0, got {}",
@@ -190,6 +229,45 @@ mod tests {
             (28.0..35.0).contains(&lo) && (110.0..140.0).contains(&hi),
             "{lo} {hi}"
         );
+    }
+
+    #[test]
+    fn latent_heat_slows_a_transforming_step_both_ways() {
+        let p = ThermalParams {
+            latent_heat_j_per_g: 24.18,
+            ..ThermalParams::thesis()
+        };
+        let k = 24.18 / 0.8368; // H / c_p, K
+                                // Heating 1 K while the strain falls by 1 % of a 4 % span: a quarter transforms.
+        let f = p.latent_factor(1.0, -0.0004, 0.04);
+        assert!((f - 1.0 / (1.0 + k * 0.01)).abs() < 1e-12, "{f}");
+        // Cooling the same way round releases the same heat: the same share.
+        assert_eq!(p.latent_factor(-1.0, 0.0004, 0.04), f);
+        // No latent heat, no move, a wrong-way model or nonsense: the heat-only step.
+        assert_eq!(
+            ThermalParams::thesis().latent_factor(1.0, -0.0004, 0.04),
+            1.0
+        );
+        for (dt, dy, span) in [
+            (0.0, -1.0, 0.04),
+            (1.0, 0.0, 0.04),
+            (1.0, 0.0004, 0.04),
+            (1.0, f64::NAN, 0.04),
+            (1.0, -0.0004, 0.0),
+        ] {
+            assert_eq!(p.latent_factor(dt, dy, span), 1.0, "{dt} {dy} {span}");
+        }
+        assert_eq!(
+            p.latent_factor(1e-12, -1.0, 0.04),
+            1.0 / (1.0 + LATENT_GAIN_MAX)
+        );
+        assert!(ThermalParams {
+            latent_heat_j_per_g: -1.0,
+            ..p
+        }
+        .validate()
+        .unwrap_err()
+        .contains("latent_heat_j_per_g"));
     }
 
     proptest! {

@@ -16,7 +16,8 @@ pub struct PyThermalParams {
 impl PyThermalParams {
     #[new]
     #[pyo3(signature = (mass_g=0.03166, cp_j_per_g_k=0.8368, length_m=0.1, diameter_m=0.254e-3,
-                        ambient_c=21.0, h0=55.0, h2=6e-5, resistance_ohm=2.0))]
+                        ambient_c=21.0, h0=55.0, h2=6e-5, resistance_ohm=2.0,
+                        latent_heat_j_per_g=0.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         mass_g: f64,
@@ -27,6 +28,7 @@ impl PyThermalParams {
         h0: f64,
         h2: f64,
         resistance_ohm: f64,
+        latent_heat_j_per_g: f64,
     ) -> PyResult<Self> {
         let inner = ThermalParams {
             mass_g,
@@ -37,6 +39,7 @@ impl PyThermalParams {
             h0,
             h2,
             resistance_ohm,
+            latent_heat_j_per_g,
         };
         inner
             .validate()
@@ -83,6 +86,16 @@ impl PyThermalParams {
     #[getter]
     fn resistance_ohm(&self) -> f64 {
         self.inner.resistance_ohm
+    }
+    #[getter]
+    fn latent_heat_j_per_g(&self) -> f64 {
+        self.inner.latent_heat_j_per_g
+    }
+
+    /// The share of a heat-only step `dt_free` the wire keeps while its strain moves by `dy`
+    /// over a cold-to-hot span `span` (latent heat; 1 without it).
+    fn latent_factor(&self, dt_free: f64, dy: f64, span: f64) -> f64 {
+        self.inner.latent_factor(dt_free, dy, span)
     }
 
     /// dT/dt of (2.18), C/s.
