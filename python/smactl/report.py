@@ -54,7 +54,7 @@ _ORACLE_NOTE = (
     " figure near it is limited by the wire (heating and cooling rates), not by the controller;"
     " a thesis figure below it cannot be reached on this wire with these references."
 )
-_PRED_KEYS = ("npm_rms", "npm_max_error", "anpm_rms", "anpm_max_error")
+_PRED_KEYS = ("npm_rms", "npm_max_error", "anpm_rms", "anpm_max_error", "corrected_rms")
 _THESIS_TEXT = {k: f"{v:g}" for k, v in THESIS.items()}  # as the thesis prints them
 
 
@@ -96,14 +96,22 @@ def _filled_resistance(a: ActuatorData, rows: Array) -> Array | None:
 
 
 def prediction_figures(a: ActuatorData) -> dict[str, float]:
-    """NPM (open loop) and ANPM (one step ahead) errors against the reference."""
+    """NPM (open loop) and ANPM (one step ahead) errors against the reference, and the one-step
+    prediction the MPC works with: the ANPM's plus the output correction of the sample before
+    (`bias` as logged then; nan for a log without it)."""
     ref = _reference(a)
     npm, anpm = a.state["strain_pred_offline"], a.state["strain_pred"]
+    bias = a.control.get("bias")
+    if bias is not None and len(bias) == len(anpm) and len(anpm):
+        corrected = anpm + np.concatenate([[np.nan], bias[:-1]])
+    else:
+        corrected = np.full(len(anpm), np.nan)
     return {
         "npm_rms": analysis.rms_error(npm, ref),
         "npm_max_error": analysis.max_error(npm, ref),
         "anpm_rms": analysis.rms_error(anpm, ref),
         "anpm_max_error": analysis.max_error(anpm, ref),
+        "corrected_rms": analysis.rms_error(corrected, ref),
     }
 
 
@@ -375,6 +383,12 @@ _FORMATS: dict[str, tuple[str, str, float, str]] = {
     "npm_max_error": ("NPM open loop, max error", "strain", 1.0, ".6f"),
     "anpm_rms": ("ANPM one step ahead, RMS error", "strain", 1.0, ".6f"),
     "anpm_max_error": ("ANPM one step ahead, max error", "strain", 1.0, ".6f"),
+    "corrected_rms": (
+        "ANPM + output correction one step ahead (the MPC's prediction), RMS error",
+        "strain",
+        1.0,
+        ".6f",
+    ),
     "samples": ("periods", "", 1.0, ".0f"),
     "duration_s": ("duration", "s", 1.0, ".1f"),
     "curves": ("curves", "", 1.0, ".0f"),
@@ -638,7 +652,7 @@ def _prediction_md(s: PredictionSection, d: Path) -> str:
         rows.append([w.label, *(fmt(k, m[k]) for k in _PRED_KEYS), fmt("samples", len(p))])
         figs.append(_prediction_window_figure(p, w, d))
     figs += _prediction_run_figures(a, d)
-    header = ["part", "NPM RMS", "NPM max", "ANPM RMS", "ANPM max", "periods"]
+    header = ["part", "NPM RMS", "NPM max", "ANPM RMS", "ANPM max", "ANPM + bias RMS", "periods"]
     intro = f"## Open-loop prediction\n\nErrors in strain, against `{a.reference_key()}`."
     return f"{intro}\n\n{_table(header, rows)}\n\n{_md_figures(figs)}"
 

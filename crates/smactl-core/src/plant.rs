@@ -82,8 +82,9 @@ pub struct PlantParams {
     /// Specific heat c_p, J/(kg K). 836.8: Dynalloy (0.2 cal/(g C)), the same as Table 2.1.
     pub cp_j_per_kg_k: f64,
     /// Latent heat H of the martensite <-> austenite transformation, J/kg. 24180: Dynalloy
-    /// (5.78 cal/g). Absorbed on heating (M -> A), released on cooling; the controller's
-    /// model has none.
+    /// (5.78 cal/g). Absorbed on heating (M -> A), released on cooling. The controller's
+    /// model uses the same datasheet value, through its own identified strain rather than
+    /// this phase fraction (`ThermalParams::latent_heat_j_per_g`).
     pub latent_heat_j_per_kg: f64,
     /// Ambient temperature T_a, C. 21: thesis, Table 2.1.
     pub ambient_c: f64,
