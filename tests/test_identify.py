@@ -535,6 +535,24 @@ def test_cli_identify_from_a_config(tmp_path: Path) -> None:
     assert doc["thermal"]["diameter_m"] == 0.152e-3  # the plant's geometry
     assert doc["provenance"]["identify"]["i_min_a"] == 0.1  # the actuator's limits
     assert doc["provenance"]["actuator"] == "w1"
+    assert doc["thermal"]["latent_heat_j_per_g"] == idf.FLEXINOL_LATENT_HEAT_J_PER_G
+    r = _smactl(
+        "identify",
+        "--config",
+        "rig.toml",
+        *SHORT,
+        "--latent-heat",
+        "0",
+        "--out",
+        "w0.json",
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    assert (
+        json.loads(load_model(tmp_path / "w0.json").to_json())["thermal"]["latent_heat_j_per_g"]
+        == 0.0
+    )
     contents = read_log(tmp_path / "w1.mcap")
     assert b'preset = "flexinol_90c_thin"' in contents.attachments["config.toml"]
     r = _smactl(
@@ -554,6 +572,7 @@ def test_cli_identify_from_a_config(tmp_path: Path) -> None:
         (("--preset", "nope"), "--preset 'nope': unknown"),
         (("--backend", "can", "--preset", "flexinol_90c"), "--preset applies to the sim backend"),
         (("--thermal", "missing.json"), "--thermal missing.json: cannot read"),
+        (("--latent-heat", "-1"), "latent_heat_j_per_g must be finite and >= 0, got -1"),
         (("--config", "missing.toml"), "missing.toml"),
     ],
 )

@@ -298,6 +298,12 @@ def thermal_for_wire(
     )
 
 
+def with_latent_heat(thermal: _core.ThermalParams, j_per_g: float) -> _core.ThermalParams:
+    """`thermal` with another latent heat (J/g, finite and >= 0)."""
+    doc = {**json.loads(thermal.to_json()), "latent_heat_j_per_g": j_per_g}
+    return thermal_from_json(json.dumps(doc), "latent heat")
+
+
 def thermal_for_preset(preset: str) -> _core.ThermalParams:
     """The thermal parameters a user of a simulated wire knows: its geometry (`thermal_for_wire`
     of the preset's diameter and length). What a datasheet does not say (the +10 K batch, the

@@ -31,6 +31,7 @@ from smactl.identify import (
     identify,
     thermal_for_wire,
     thermal_from_json,
+    with_latent_heat,
 )
 from smactl.mcaplog import LogAttachment
 
@@ -84,7 +85,14 @@ def register(sub: Any) -> None:
         "--thermal",
         type=Path,
         help="thermal parameters (JSON, keys of ThermalParams); default: Table 2.1, scaled to "
-        "the simulated wire's geometry",
+        "the simulated wire's geometry, with Flexinol's latent heat",
+    )
+    p.add_argument(
+        "--latent-heat",
+        type=_number,
+        metavar="J_PER_G",
+        help="latent heat of the wire's transformation, J/g (default: 24.18, Flexinol's, unless "
+        "--thermal gives one; 0 for a wire model without it: see docs/identification.md)",
     )
     p.add_argument("--out", type=Path, required=True, help="model file to write (JSON)")
     p.add_argument("--log", type=Path, help="MCAP log to write (default: OUT with .mcap)")
@@ -259,7 +267,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
                     p = daq.plant(actuator).params()
                     thermal = thermal_for_wire(p["diameter_m"], p["length_m"])
                 else:
-                    thermal = _core.ThermalParams.thesis()
+                    ref = _core.ThermalParams.thesis()
+                    thermal = thermal_for_wire(ref.diameter_m, ref.length_m)
+            if args.latent_heat is not None:
+                thermal = with_latent_heat(thermal, args.latent_heat)
             others = {n: 0.0 for n in src.names if n != actuator}
             if others:
                 daq.command(others)
