@@ -97,7 +97,20 @@ def test_default_schedule_is_the_thesis_protocol() -> None:
     u = np.concatenate([b.currents for b in blocks])
     assert u[-1] == 0.0
     assert np.all((u[:-1] >= 0.15 - 1e-12) & (u[:-1] <= 0.5 + 1e-12))
-    assert np.max(np.abs(np.diff(u[:-1]))) <= 0.005 * 0.03 * (1 + 1e-9)  # 5 mA/s ramps
+    curves_u = np.concatenate([b.currents for b in blocks if b.phase != "check"])
+    assert np.max(np.abs(np.diff(curves_u[:-1]))) <= 0.005 * 0.03 * (1 + 1e-9)  # 5 mA/s ramps
+    # The latent-heat check: after the last FOA curve's tail, before the end; ramps at 20 mA/s
+    # through the CHECK_STEPS levels, from and back to i_max.
+    names = [(b.curve, b.phase) for b in blocks]
+    assert names[-2:] == [(None, "check"), (None, "end")] and names[-3] == ("foa", "tail")
+    check = blocks[-2].currents
+    assert check[-1] == 0.5 and np.max(np.abs(np.diff(np.r_[0.5, check]))) <= 0.02 * 0.03 + 1e-12
+    held = [lv for lv in np.unique(np.round(check, 9)) if np.sum(np.isclose(check, lv)) >= 500]
+    expected = sorted({round(0.15 + f * 0.35, 9) for f in idf.CHECK_STEPS})
+    assert np.allclose(held, expected)
+    # Logs from before the check had none: their settings read back without it.
+    old = idf.IdentifySettings.from_mapping({"levels": 13})
+    assert old.check_step_s == 0.0 and "check" not in {b.phase for b in idf.protocol(old)}
     assert math.isclose(s.duration_s(), len(u) * 0.03)
     assert 45 * 60 < s.duration_s() < 55 * 60
     curves = {(b.curve, b.index) for b in blocks if b.curve}
@@ -135,7 +148,11 @@ def test_schedule_properties(
     blocks = idf.protocol(s)
     u = np.concatenate([b.currents for b in blocks])[:-1]
     assert np.all((u >= s.i_min_a - 1e-12) & (u <= s.i_max_a + 1e-12))
-    assert np.max(np.abs(np.diff(u))) <= rate * s.ts * (1 + 1e-9)
+    # The curves ramp at `rate`, the latent-heat check at its own rate.
+    fast = max(rate, idf.CHECK_RATE_A_PER_S)
+    assert np.max(np.abs(np.diff(u))) <= fast * s.ts * (1 + 1e-9)
+    curves_u = np.concatenate([b.currents for b in blocks if b.phase != "check"])[:-1]
+    assert np.max(np.abs(np.diff(curves_u))) <= rate * s.ts * (1 + 1e-9)
     for kind in ("fod", "foa"):
         reversals = [b.level_a for b in blocks if b.curve == kind and b.phase == "reverse"]
         assert reversals == list(s.level_currents(kind))
@@ -228,6 +245,23 @@ def test_temperature_and_prediction_are_the_controllers(full: idf.Identification
     assert np.array_equal(np.asarray(preds), idf.npm_predict(model, mine))
 
 
+def test_the_latent_heat_is_chosen_on_the_check(full: idf.Identification) -> None:
+    """The default wire has latent heat: a candidate above 0 predicts the check best (16.1 of
+    the tried 0 / 8.1 / 16.1 / 24.2 / 32.2 J/g); a wire without latent heat gets 0."""
+    lh = json.loads(full.model.to_json())["provenance"]["latent_heat"]
+    assert len(lh["candidates_j_per_g"]) == len(idf.LATENT_CANDIDATES) == len(lh["check_rms"])
+    best = int(np.argmin(lh["check_rms"]))
+    assert lh["chosen_j_per_g"] == lh["candidates_j_per_g"][best] > 0.0
+    assert full.model.thermal.latent_heat_j_per_g == lh["chosen_j_per_g"]
+    daq = SimBackend({ACT: PlantConfig(seed=3, params={"latent_heat_j_per_kg": 0.0})})
+    daq.open([ACT])
+    s = idf.IdentifySettings(levels=7)
+    none = idf.identify(daq, ACT, s, idf.thermal_for_preset("flexinol_90c")).model
+    lh = json.loads(none.to_json())["provenance"]["latent_heat"]
+    assert lh["chosen_j_per_g"] == 0.0 and none.thermal.latent_heat_j_per_g == 0.0
+    assert min(lh["check_rms"][1:]) > 1.3 * lh["check_rms"][0]  # measured: 1.7 x
+
+
 def test_latent_heat_from_the_wire_and_from_the_model_agree(full: idf.Identification) -> None:
     """Identification takes the latent heat from the measured strain (there is no model yet),
     the controller from its model's: on the identification run itself, fed into a controller
@@ -255,7 +289,10 @@ def test_full_identification_gives_a_valid_model(full: idf.Identification) -> No
     doc = json.loads(full.model.to_json())
     assert full.model.shape == (13, 13)
     assert doc["provenance"]["identify"] == idf.IdentifySettings().to_dict()
-    assert doc["thermal"] == json.loads(idf.thermal_for_preset("flexinol_90c").to_json())
+    # The wire's thermal parameters, with the latent heat the check chose.
+    expected = json.loads(idf.thermal_for_preset("flexinol_90c").to_json())
+    expected["latent_heat_j_per_g"] = doc["provenance"]["latent_heat"]["chosen_j_per_g"]
+    assert doc["thermal"] == expected
     for kind in ("fod", "foa"):
         curves = doc[kind]["curves"]
         levels = [c["level_c"] for c in curves]
@@ -276,7 +313,8 @@ def test_curves_leave_the_major_curves_and_the_major_curves_span_the_range(
     v = _core.mlp_value
     asc = doc["foa"]["curves"][0]["weights"]  # FOA at the lowest level: major ascending
     desc = doc["fod"]["curves"][-1]["weights"]  # FOD at the highest level: major descending
-    curves = {(c.kind, c.index): c for c in idf.extract_curves(full.data)}
+    temps = idf.fit_temperatures(full.data, full.model.thermal)
+    curves = {(c.kind, c.index): c for c in idf.extract_curves(full.data, temps)}
     for kind, major in (("fod", asc), ("foa", desc)):
         for i, c in enumerate(doc[kind]["curves"]):
             start = v(c["weights"], c["level_c"])
@@ -404,7 +442,7 @@ def test_the_reports_curves_are_identifications_curves(full: idf.Identification)
 
     assert full.log_path is not None
     theirs = for_curves_from_run(RunData.from_mcap(full.log_path), ACT)
-    ours = idf.extract_curves(full.data)
+    ours = idf.extract_curves(full.data, idf.fit_temperatures(full.data, full.model.thermal))
     assert [(c.kind, c.index) for c in theirs] == [(c.kind, c.index) for c in ours]
     for a, b in zip(theirs, ours, strict=True):
         assert np.array_equal(np.asarray(a.temperature_c), b.temperature_c)
@@ -535,7 +573,10 @@ def test_cli_identify_from_a_config(tmp_path: Path) -> None:
     assert doc["thermal"]["diameter_m"] == 0.152e-3  # the plant's geometry
     assert doc["provenance"]["identify"]["i_min_a"] == 0.1  # the actuator's limits
     assert doc["provenance"]["actuator"] == "w1"
-    assert doc["thermal"]["latent_heat_j_per_g"] == idf.FLEXINOL_LATENT_HEAT_J_PER_G
+    # The check chose among multiples of Flexinol's latent heat.
+    chosen = doc["thermal"]["latent_heat_j_per_g"]
+    tried = doc["provenance"]["latent_heat"]["candidates_j_per_g"]
+    assert chosen in tried and max(tried) == pytest.approx(idf.FLEXINOL_LATENT_HEAT_J_PER_G * 4 / 3)
     r = _smactl(
         "identify",
         "--config",

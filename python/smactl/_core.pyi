@@ -253,7 +253,6 @@ class Mpc:
         memory: str | None = None,
     ) -> float: ...
 
-
 # ---- pid --------------------------------------------------------------------------------
 
 class Pid:
@@ -276,7 +275,6 @@ class Pid:
     def from_json(text: str) -> Pid: ...
 
 def fit_fopdt(ts: float, y: Sequence[float], du: float) -> tuple[float, float, float]: ...
-
 
 # ---- controller -------------------------------------------------------------------------
 
@@ -366,7 +364,6 @@ class Model:
 
 # ---- plant ------------------------------------------------------------------------------
 
-
 class Plant:
     """The simulated SMA wire (SPEC section 3); deterministic given its seed."""
 
@@ -412,7 +409,6 @@ class Plant:
     def cooling_factor(self) -> float: ...
     @property
     def memory_loops(self) -> int: ...
-
 
 # ---- sensing ----------------------------------------------------------------------------
 

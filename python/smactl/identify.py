@@ -13,6 +13,9 @@ own resting current, so none is degenerate. Every current change is a ramp at `r
 - Transition: ramp `i_min -> i_max`, hold `i_max` for `settle_s` (full austenite, on the major
   descending curve).
 - FOA_k: ramp `i_max -> I_k`, optional dwell, ramp back to `i_max`, hold `settle_s`.
+- Check (`check_step_s` > 0): from the hot rest, ramps at 20 mA/s between the levels
+  `CHECK_STEPS` of the range, each held `check_step_s`, back to `i_max`: the data the latent
+  heat is chosen on (below).
 - End: ramp down to `i_min`, then zero current.
 
 **Which samples are a curve.** The estimated temperature lags the current (thermal time
@@ -35,7 +38,14 @@ controller estimates it (`crates/smactl-core/src/controller.rs`): at sample `k`,
 `T(k) = step(T(k-1), u(k-1), R(k))`, `u(k-1)` the current commanded for the last period and
 `R(k)` the measured V/I (the model's resistance when V/I is not measured), from the ambient
 temperature at zero current. A model identified here therefore predicts on the controller's own
-temperature scale (tested bit for bit against `smactl._core.Controller`).
+temperature scale (tested bit for bit against `smactl._core.Controller`, without latent heat).
+
+**Latent heat.** With latent heat in the thermal model, the fit's temperatures take it from
+the measured strain (`estimate_temperatures`, `fit_temperatures`; the log keeps the heat-only
+estimate). The ramps are too slow to tell its size, so `fit` tries `LATENT_CANDIDATES` times the
+given value (0 to 4/3), fits a model for each and keeps the one that predicts the check best,
+run as the controller runs it (`CHECK_SETTINGS`, open loop, from the hot rest); the model's
+provenance lists what was tried (`latent_heat`). A wire without latent heat gets 0.
 
 **Recording.** Every period goes to `/sma/ID/state` (the SPEC keys, plus `k`, `command_a` and
 `applied_a`), every phase to `/sma/ID/identify`, the settings, thermal parameters and backend to
@@ -60,7 +70,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import isotonic_regression
 
-from smactl import _core
+from smactl import _core, analysis
 from smactl.config import HARD_MAX_CURRENT_A
 from smactl.daq.base import DaqBackend
 from smactl.mcaplog import LogAttachment, LogContents, McapLogger, read_log, run_metadata
@@ -143,6 +153,9 @@ class IdentifySettings:
     ts: float = 0.03
     #: Deterministic LM starts per curve (`smactl._core.train_curve`).
     starts: int = 8
+    #: Hold of each current step of the latent-heat check, s (0: no check; the latent heat is
+    #: then the thermal model's as given). See `CHECK_STEPS` and `fit`.
+    check_step_s: float = 15.0
 
     def validate(self) -> None:
         """Raises IdentifyError naming the first bad setting and its value."""
@@ -168,6 +181,7 @@ class IdentifySettings:
             ("settle_s", 0.0 <= self.settle_s <= 600.0, "in [0, 600] s"),
             ("ts", 1e-3 <= self.ts <= 1.0, "in [0.001, 1] s"),
             ("starts", 1 <= self.starts <= 1000, "between 1 and 1000"),
+            ("check_step_s", 0.0 <= self.check_step_s <= 600.0, "in [0, 600] s"),
         ]
         for name, ok, why in checks:
             if not ok:
@@ -189,7 +203,8 @@ class IdentifySettings:
             raise IdentifyError(
                 f"identify: unknown setting(s) {unknown}, expected some of {sorted(known)}"
             )
-        kw: dict[str, Any] = {}
+        # Logs written before the latent-heat check had none.
+        kw: dict[str, Any] = {"check_step_s": 0.0}
         for f in fields(cls):
             if f.name in m:
                 v = m[f.name]
@@ -259,9 +274,31 @@ def protocol(s: IdentifySettings) -> list[Block]:
                 Block(kind, i, lv, "reverse", _ramp(lv, rest, s.rate_a_per_s, s.ts)),
                 Block(kind, i, lv, "tail", _hold(rest, s.settle_s, s.ts)),
             ]
+    if s.check_step_s > 0:
+        span = s.i_max_a - s.i_min_a
+        prev, parts = s.i_max_a, []
+        for f in CHECK_STEPS:
+            level = s.i_min_a + f * span
+            parts += [
+                _ramp(prev, level, CHECK_RATE_A_PER_S, s.ts),
+                _hold(level, s.check_step_s, s.ts),
+            ]
+            prev = level
+        out.append(Block(None, -1, math.nan, "check", np.concatenate(parts)))
     end = np.concatenate([_ramp(s.i_max_a, s.i_min_a, s.rate_a_per_s, s.ts), [0.0]])
     out.append(Block(None, -1, math.nan, "end", end))
     return out
+
+
+#: The latent-heat check's current steps, as fractions of `i_min .. i_max`: from the hot rest
+#: at `i_max` (the FOA family's last tail) across the whole range and parts of it, both ways,
+#: ending at `i_max` where the end ramp starts. Steps are where the latent heat shows: the
+#: ramps are slow enough to hide it (docs/identification.md).
+CHECK_STEPS = (0.0, 0.57, 1.0, 0.29, 0.0, 0.86, 0.43, 1.0)
+#: Ramp rate between the check's levels, A/s: the fastest of the thesis's validation rates.
+CHECK_RATE_A_PER_S = 0.02
+#: The latent heats `fit` tries, as multiples of the thermal model's.
+LATENT_CANDIDATES = (0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 4.0 / 3.0)
 
 
 # ---- temperature ------------------------------------------------------------------------------
@@ -945,8 +982,65 @@ def fit(
     Curves are trained on `workers` threads (the core releases the GIL; default: up to 4, one
     per CPU); the result does not depend on it."""
     th = data.thermal if thermal is None else thermal
-    temps = fit_temperatures(data, thermal)
+    check = check_rows(data)
+    if check is None or th.latent_heat_j_per_g <= 0.0:
+        return _fit_with(data, th, provenance, workers)
+    # The search trains with an eighth of the starts (the choice, not the curves, is what it
+    # is for), then the chosen latent heat is fitted in full.
+    quick = max(1, data.settings.starts // 8)
+    tried = []
+    for m in LATENT_CANDIDATES:
+        th_h = with_latent_heat(th, th.latent_heat_j_per_g * m)
+        model = _fit_with(data, th_h, provenance, workers, starts=quick)
+        tried.append((check_rms(model, data, check), th_h.latent_heat_j_per_g))
+    best = min(range(len(tried)), key=lambda i: tried[i][0])  # ties: the first (less latent)
+    chosen = with_latent_heat(th, tried[best][1])
+    search = {
+        "method": f"the check predicted as in operation, for each candidate ({quick} starts)",
+        "candidates_j_per_g": [h for _, h in tried],
+        "check_rms": [r for r, _ in tried],
+        "chosen_j_per_g": tried[best][1],
+    }
+    return _fit_with(data, chosen, {**(provenance or {}), "latent_heat": search}, workers)
+
+
+def check_rows(data: IdentificationData) -> tuple[int, int] | None:
+    """`(first sample, samples)` of the latent-heat check (None without one)."""
+    for m in data.markers:
+        if m.phase == "check":
+            return (m.k, m.samples) if m.k > 0 and m.k + m.samples <= len(data.t) else None
+    return None
+
+
+def check_rms(model: _core.Model, data: IdentificationData, rows: tuple[int, int]) -> float:
+    """RMS error of the offline NPM's prediction of the check (`rows`, see `check_rows`) by a
+    controller with `CHECK_SETTINGS` in open loop, against the measured strain, from the
+    temperature the fit had at its start (the hot rest: fully austenite, on the major loop)."""
+    k0, n = rows
+    t0 = fit_temperatures(data, model.thermal)[k0 - 1]
+    ctl = _core.Controller(model.to_json(), CHECK_SETTINGS)
+    ctl.mode = "open-loop"
+    ctl.reset(float(t0))
+    pred = np.empty(n)
+    for i, k in enumerate(range(k0, k0 + n)):
+        u = float(data.applied_a[k + 1]) if k + 1 < len(data.t) else 0.0
+        out = ctl.step(float(data.strain[k]), math.nan, float(data.resistance_ohm[k]), True, u)
+        pred[i] = out["strain_pred_offline"]
+    return analysis.rms_error(pred, data.strain[k0 : k0 + n])
+
+
+def _fit_with(
+    data: IdentificationData,
+    th: _core.ThermalParams,
+    provenance: Mapping[str, Any] | None,
+    workers: int | None,
+    starts: int | None = None,
+) -> _core.Model:
+    """`fit` with one set of thermal parameters (and, for the search, fewer LM starts)."""
+    temps = fit_temperatures(data, th)
     train = train_settings(data.settings)
+    if starts is not None:
+        train["starts"] = starts
     tables: dict[str, list[dict[str, Any]]] = {"foa": [], "fod": []}
     curves = extract_curves(data, temps)
     direction = wire_direction(curves)
@@ -1104,6 +1198,12 @@ def open_loop_run(
         daq.advance(ts)
     return OpenLoopRun(u, temps, y, y_true, pred)
 
+
+#: Controller settings the check is predicted with (`check_rms`): the default ones, the
+#: strain-driven temperature correction and convection multiplier included, as in operation
+#: (a purely open-loop prediction chose 8 J/g on `flexinol_90c`, where closed loop is best near
+#: 16-24; this one chooses 16.1, and 0 on a wire without latent heat).
+CHECK_SETTINGS = _core.controller_settings("default")
 
 #: Controller settings of `open_loop_run`: the thermal model (with latent heat) and the
 #: offline NPM only, no correction from the measured strain.

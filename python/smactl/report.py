@@ -253,14 +253,16 @@ def for_curves_from_run(
 
 
 def _fit_temperatures(run: RunData, a: ActuatorData) -> Array:
-    """The temperatures the curves were fitted on: the logged estimate, or, when the logged
-    thermal parameters have latent heat, the estimate with the latent heat taken from the
-    logged strain (`smactl.identify.fit_temperatures`)."""
+    """The temperatures the curves were fitted on: the logged estimate, or, when the attached
+    model's thermal parameters have latent heat, the estimate with the latent heat taken from
+    the logged strain (`smactl.identify.fit_temperatures`)."""
     from smactl import identify  # scipy: only for identification logs
 
     try:
         doc = json.loads(run.attachments.get(identify.ATTACHMENT, b"{}"))
-        thermal = identify.thermal_from_json(json.dumps(doc["thermal"]))
+        # The fitted model's parameters (its latent heat is the one the fit chose).
+        model = model_from_run(run) or doc
+        thermal = identify.thermal_from_json(json.dumps(model["thermal"]))
         ts = float(doc["settings"]["ts"])
     except (ValueError, KeyError, TypeError, identify.IdentifyError):
         return a.state["temperature_c"]

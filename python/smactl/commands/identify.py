@@ -91,8 +91,9 @@ def register(sub: Any) -> None:
         "--latent-heat",
         type=_number,
         metavar="J_PER_G",
-        help="latent heat of the wire's transformation, J/g (default: 24.18, Flexinol's, unless "
-        "--thermal gives one; 0 for a wire model without it: see docs/identification.md)",
+        help="latent heat of the wire's transformation, J/g: the fit tries 0 to 4/3 of it and "
+        "keeps what predicts the protocol's check best (default: 24.18, Flexinol's, unless "
+        "--thermal gives one; 0: none, no search; see docs/identification.md)",
     )
     p.add_argument("--out", type=Path, required=True, help="model file to write (JSON)")
     p.add_argument("--log", type=Path, help="MCAP log to write (default: OUT with .mcap)")
