@@ -21,9 +21,9 @@ use smactl_core::controller::{
     step_batch, Controller, ControllerSettings, Mode, Preview, StepInput,
 };
 use smactl_core::controller::{Fault, StepOutput};
+use smactl_core::example::ExampleWire;
 use smactl_core::model::ModelFile;
-use smactl_core::plant::Rng;
-use smactl_core::preisach::{example_npm, Memory, Npm};
+use smactl_core::preisach::example_npm;
 use smactl_core::thermal::ThermalParams;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -31,39 +31,6 @@ use std::time::{Duration, Instant};
 const TS: f64 = 0.03;
 const WARMUP_STEPS: usize = 333;
 const RECORD_STEPS: usize = 1000;
-
-/// The simulated wire: the model's equations with more convection, and camera noise.
-struct Wire {
-    th: ThermalParams,
-    npm: Npm,
-    mem: Memory,
-    t: f64,
-    rng: Rng,
-}
-
-impl Wire {
-    fn new(seed: u64) -> Self {
-        let model = ThermalParams::thesis();
-        let th = ThermalParams {
-            h0: 1.1 * model.h0,
-            ..model
-        };
-        let npm = example_npm();
-        Self {
-            mem: npm.init(th.ambient_c),
-            npm,
-            th,
-            t: th.ambient_c,
-            rng: Rng::new(seed),
-        }
-    }
-
-    /// Applies `u` for one period and returns the measured strain.
-    fn step(&mut self, u: f64) -> f64 {
-        self.t = self.th.step(self.t, u, self.th.resistance_ohm, TS);
-        self.npm.step(&mut self.mem, self.t) + 4e-4 * self.rng.normal()
-    }
-}
 
 fn setpoint(k: usize, phase: f64) -> f64 {
     0.02 + 0.012 * (2.0 * std::f64::consts::PI * 0.05 * k as f64 * TS + phase).sin()
@@ -103,13 +70,13 @@ fn record(
     } else {
         mode
     });
-    let mut wire = Wire::new(seed);
+    let mut wire = ExampleWire::new(1.1, 4e-4, seed);
     let mut u = 0.0;
     for k in 0..WARMUP_STEPS {
         let x = StepInput {
             preview: Preview::NONE,
             open_loop_a: warmup_a.unwrap_or(0.0),
-            ..input(wire.step(u), setpoint(k, phase))
+            ..input(wire.step(u, TS), setpoint(k, phase))
         };
         u = c.step(&x).command_a;
     }
@@ -118,7 +85,7 @@ fn record(
     let mut inputs = Vec::with_capacity(RECORD_STEPS);
     let mut commands = Vec::with_capacity(RECORD_STEPS);
     for k in WARMUP_STEPS..WARMUP_STEPS + RECORD_STEPS {
-        let x = input(wire.step(u), setpoint(k, phase));
+        let x = input(wire.step(u, TS), setpoint(k, phase));
         u = c.step(&x).command_a;
         inputs.push(x);
         commands.push(u);

@@ -808,6 +808,7 @@ pub fn step_batch(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::example::ExampleWire;
     use crate::preisach::tests::synthetic;
     use proptest::prelude::*;
 
@@ -816,24 +817,14 @@ mod tests {
     }
 
     /// Closed loop on the controller's own model (thermal + NPM) as the plant.
-    struct ModelPlant {
-        th: ThermalParams,
-        mem: Memory,
-        t: f64,
-    }
+    struct ModelPlant(ExampleWire);
 
     impl ModelPlant {
         fn new() -> Self {
-            let th = ThermalParams::thesis();
-            Self {
-                th,
-                mem: synthetic().init(th.ambient_c),
-                t: th.ambient_c,
-            }
+            Self(ExampleWire::new(1.0, 0.0, 0))
         }
         fn step(&mut self, u: f64) -> f64 {
-            self.t = self.th.step(self.t, u, self.th.resistance_ohm, 0.03);
-            synthetic().step(&mut self.mem, self.t)
+            self.0.step(u, 0.03)
         }
     }
 
@@ -882,15 +873,13 @@ mod tests {
 
     #[test]
     fn convection_multiplier_learns_a_stronger_cooling() {
-        let truth = ThermalParams::thesis().with_convection_scale(1.3);
         for (gain, expect_learnt) in [(0.01, true), (0.0, false)] {
             let settings = ControllerSettings {
                 convection_gain: gain,
                 ..ControllerSettings::default()
             };
             let mut c = Controller::new(&model(), settings).unwrap();
-            let mut plant = ModelPlant::new();
-            plant.th = truth;
+            let mut plant = ModelPlant(ExampleWire::new(1.3, 0.0, 0));
             let (mut u, mut last) = (0.0, Vec::new());
             // A slow sine through the transformation: the strain error has slope to work on.
             for k in 0..20_000 {
@@ -1017,11 +1006,7 @@ mod tests {
         }
         let text = serde_json::to_string(&a).unwrap();
         let mut b: Controller = serde_json::from_str(&text).unwrap();
-        let mut plant_b = ModelPlant {
-            mem: plant.mem,
-            ..ModelPlant::new()
-        };
-        plant_b.t = plant.t;
+        let mut plant_b = ModelPlant(plant.0.clone());
         let (mut ua, mut ub) = (u, u);
         for _ in 0..500 {
             let (ya, yb) = (plant.step(ua), plant_b.step(ub));

@@ -12,7 +12,8 @@
 //! - [`train`]: LM training of one FOR-curve network (identification);
 //! - [`model`]: the versioned JSON model file;
 //! - [`plant`]: the simulated SMA wire that is *not* the controller's model;
-//! - [`sensing`]: Nitinol strain-gauge signal chain and force (Chapter 3).
+//! - [`sensing`]: Nitinol strain-gauge signal chain and force (Chapter 3);
+//! - [`example`]: a wire made of the model's own equations, for tests and benchmarks.
 //!
 //! Errors are values ([`Error`]); no function panics on finite or non-finite input.
 
@@ -20,6 +21,7 @@ pub mod classical;
 pub mod controller;
 pub mod ekf;
 pub mod error;
+pub mod example;
 pub mod mlp;
 pub mod model;
 pub mod mpc;

@@ -9,9 +9,9 @@
 use smactl_core::controller::{
     step_batch, Controller, ControllerSettings, Fault, Mode, Preview, StepInput, StepOutput,
 };
+use smactl_core::example::ExampleWire;
 use smactl_core::model::ModelFile;
-use smactl_core::plant::Rng;
-use smactl_core::preisach::{example_npm, Memory, Npm};
+use smactl_core::preisach::example_npm;
 use smactl_core::thermal::ThermalParams;
 use std::hint::black_box;
 
@@ -28,38 +28,6 @@ fn controller(settings: ControllerSettings, mode: Mode) -> Controller {
     let mut c = Controller::new(&model, settings).unwrap();
     c.set_mode(mode);
     c
-}
-
-/// The wire: the model's equations with 10 % more convection, and camera noise (4e-4).
-struct Wire {
-    th: ThermalParams,
-    npm: Npm,
-    mem: Memory,
-    t: f64,
-    rng: Rng,
-}
-
-impl Wire {
-    fn new(seed: u64) -> Self {
-        let m = ThermalParams::thesis();
-        let th = ThermalParams {
-            h0: 1.1 * m.h0,
-            ..m
-        };
-        let npm = example_npm();
-        Self {
-            mem: npm.init(th.ambient_c),
-            npm,
-            th,
-            t: th.ambient_c,
-            rng: Rng::new(seed),
-        }
-    }
-
-    fn step(&mut self, u: f64) -> f64 {
-        self.t = self.th.step(self.t, u, self.th.resistance_ohm, TS);
-        self.npm.step(&mut self.mem, self.t) + 4e-4 * self.rng.normal()
-    }
 }
 
 /// Sample `k` of a scripted run around the measured strain `y`: mostly valid samples on a
@@ -128,12 +96,12 @@ const STEPS: usize = 4000;
 
 /// Runs `STEPS` closed-loop steps of `c` on a wire, all counted; returns (allocations, tally).
 fn run_counted(c: &mut Controller, seed: u64) -> (usize, Tally) {
-    let mut wire = Wire::new(seed);
+    let mut wire = ExampleWire::new(1.1, 4e-4, seed);
     let mut tally = Tally::default();
     let mut u = 0.0;
     let n = allocations(|| {
         for k in 0..STEPS {
-            let out = c.step(&sample(k, wire.step(u)));
+            let out = c.step(&sample(k, wire.step(u, TS)));
             tally.add(&out);
             u = out.command_a;
         }
@@ -152,11 +120,11 @@ fn the_counter_sees_allocations() {
     // The same harness as the tests below, with one deliberate allocation in the loop, counts
     // exactly that one.
     let mut c = controller(ControllerSettings::default(), Mode::Mpc);
-    let mut wire = Wire::new(1);
+    let mut wire = ExampleWire::new(1.1, 4e-4, 1);
     let mut u = 0.0;
     let n = allocations(|| {
         for k in 0..200 {
-            u = c.step(&sample(k, wire.step(u))).command_a;
+            u = c.step(&sample(k, wire.step(u, TS))).command_a;
             if k == 100 {
                 black_box(Box::new(u));
             }
@@ -210,7 +178,7 @@ fn mode_switches_resets_and_the_thermal_cut_do_not_allocate() {
         ..ControllerSettings::default()
     };
     let mut c = controller(settings, Mode::Mpc);
-    let mut wire = Wire::new(3);
+    let mut wire = ExampleWire::new(1.1, 4e-4, 3);
     let mut tally = Tally::default();
     let modes = [Mode::Mpc, Mode::Pid, Mode::OpenLoop, Mode::Pid, Mode::Mpc];
     let mut u = 0.0;
@@ -222,7 +190,7 @@ fn mode_switches_resets_and_the_thermal_cut_do_not_allocate() {
             if k == 1234 {
                 c.reset(f64::NAN);
             }
-            let mut x = sample(k, wire.step(u));
+            let mut x = sample(k, wire.step(u, TS));
             // Full current in open loop heats past the limit.
             x.open_loop_a = 0.5;
             let out = c.step(&x);
@@ -248,7 +216,9 @@ fn step_batch_does_not_allocate() {
             controller(s, [Mode::Mpc, Mode::Pid, Mode::OpenLoop][i % 3])
         })
         .collect();
-    let mut wires: Vec<Wire> = (0..n_act).map(|i| Wire::new(i as u64)).collect();
+    let mut wires: Vec<ExampleWire> = (0..n_act)
+        .map(|i| ExampleWire::new(1.1, 4e-4, i as u64))
+        .collect();
     let mut inputs = vec![sample(0, 0.0); n_act];
     let mut outs = vec![ctrls[0].clone().step(&inputs[0]); n_act];
     let mut u = vec![0.0; n_act];
@@ -257,7 +227,7 @@ fn step_batch_does_not_allocate() {
     let n = allocations(|| {
         for k in 0..2000 {
             for (i, x) in inputs.iter_mut().enumerate() {
-                *x = sample(k + 13 * i, wires[i].step(u[i]));
+                *x = sample(k + 13 * i, wires[i].step(u[i], TS));
             }
             if step_batch(&mut ctrls, &inputs, &mut outs).is_err() {
                 errors += 1;
