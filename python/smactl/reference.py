@@ -340,18 +340,6 @@ _EKF_SCALE_FLOOR = 1e-8
 _EKF_CAPACITY = 32
 
 
-def _ekf_pair(levels: Array, t_mem: float) -> tuple[int, float, int, float]:
-    """(2.22): the two curves nearest T_mem and their weights; the end curve outside the range."""
-    n = len(levels)
-    if np.isnan(t_mem) or t_mem <= levels[0]:
-        return 0, 1.0, 1, 0.0
-    if t_mem >= levels[-1]:
-        return n - 1, 1.0, n - 2, 0.0
-    i = int(np.searchsorted(levels, t_mem, side="right")) - 1
-    t1, t2 = levels[i], levels[i + 1]
-    return i, (t2 - t_mem) / (t2 - t1), i + 1, (t_mem - t1) / (t2 - t1)
-
-
 class _EkfNpm:
     """NPM memory of extrema over the tables it is given (shared, so adaptation shows at once):
     heating follows FOA, cooling FOD; a branch anchored at (T_mem, y_mem) predicts
@@ -380,7 +368,7 @@ class _EkfNpm:
         if not self.stack:
             n = len(levels)
             return b, ((0, 1.0, 1, 0.0) if b == "heating" else (n - 1, 1.0, n - 2, 0.0)), None
-        return b, _ekf_pair(levels, self.stack[-1][0]), self.stack[-1]
+        return b, pair(levels, self.stack[-1][0]), self.stack[-1]
 
     def step(self, t: float) -> float:
         if not np.isfinite(t):
