@@ -24,7 +24,12 @@ static GLOBAL: common::Counting = common::Counting;
 const TS: f64 = 0.03;
 
 fn controller(settings: ControllerSettings, mode: Mode) -> Controller {
-    let model = ModelFile::from_npm(ThermalParams::thesis(), &example_npm());
+    // With latent heat, so the estimate's and the prediction's latent steps are counted too.
+    let th = ThermalParams {
+        latent_heat_j_per_g: 16.0,
+        ..ThermalParams::thesis()
+    };
+    let model = ModelFile::from_npm(th, &example_npm());
     let mut c = Controller::new(&model, settings).unwrap();
     c.set_mode(mode);
     c
