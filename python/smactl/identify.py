@@ -1199,14 +1199,18 @@ def open_loop_run(
     return OpenLoopRun(u, temps, y, y_true, pred)
 
 
+#: These controllers predict, they drive nothing: their thermal cut is lifted, so their estimate
+#: always follows the current that flowed (a cut would zero their own command).
+_NO_CUT = '{"temperature_limit_c": 1e6, "temperature_resume_c": 9e5}'
+
 #: Controller settings the check is predicted with (`check_rms`): the default ones, the
 #: strain-driven temperature correction and convection multiplier included, as in operation
 #: (a purely open-loop prediction chose 8 J/g on `flexinol_90c`, where closed loop is best near
 #: 16-24; this one chooses 16.1, and 0 on a wire without latent heat).
-CHECK_SETTINGS = _core.controller_settings("default")
+CHECK_SETTINGS = _core.controller_settings("default", _NO_CUT)
 
 #: Controller settings of `open_loop_run`: the thermal model (with latent heat) and the
 #: offline NPM only, no correction from the measured strain.
 OPEN_LOOP_SETTINGS = _core.controller_settings(
-    "default", '{"temperature_gain": 0.0, "adapt": false, "bias_gain": 0.0}'
+    "default", '{"temperature_gain": 0.0, "adapt": false, "bias_gain": 0.0, ' + _NO_CUT[1:]
 )
