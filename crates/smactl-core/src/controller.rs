@@ -1041,24 +1041,30 @@ mod tests {
     }
 
     proptest! {
-           /// No input makes the step panic; the command is always 0 or within the limits.
-           #[test]
-           fn any_input_is_safe(
-               xs in proptest::collection::vec((any_f64(), any_f64(), any_f64(), any::<bool>(), any_f64()), 1..60),
-               mode in 0usize..3,
-           ) {
-               let s = ControllerSettings::default();
-               let mut c = Controller::new(&model(), s).unwrap();
-               c.set_mode([Mode::Mpc, Mode::Pid, Mode::OpenLoop][mode]);
-               for (strain, setpoint, r, valid, ol) in xs {
-                   let out = c.step(&StepInput {
-    preview: Preview::NONE, strain, setpoint, resistance_ohm: r, valid, open_loop_a: ol });
-                   prop_assert!(out.command_a == 0.0 || (out.command_a >= 0.0 && out.command_a <= s.u_max_a));
-                   if c.mode() != Mode::OpenLoop && out.fault == Fault::None {
-                       prop_assert!(out.command_a >= s.u_min_a);
-                   }
-                   prop_assert!(c.temperature().is_finite());
-               }
-           }
-       }
+        /// No input makes the step panic; the command is always 0 or within the limits.
+        #[test]
+        fn any_input_is_safe(
+            xs in proptest::collection::vec((any_f64(), any_f64(), any_f64(), any::<bool>(), any_f64()), 1..60),
+            mode in 0usize..3,
+        ) {
+            let s = ControllerSettings::default();
+            let mut c = Controller::new(&model(), s).unwrap();
+            c.set_mode([Mode::Mpc, Mode::Pid, Mode::OpenLoop][mode]);
+            for (strain, setpoint, r, valid, ol) in xs {
+                let out = c.step(&StepInput {
+                    preview: Preview::NONE,
+                    strain,
+                    setpoint,
+                    resistance_ohm: r,
+                    valid,
+                    open_loop_a: ol,
+                });
+                prop_assert!(out.command_a == 0.0 || (out.command_a >= 0.0 && out.command_a <= s.u_max_a));
+                if c.mode() != Mode::OpenLoop && out.fault == Fault::None {
+                    prop_assert!(out.command_a >= s.u_min_a);
+                }
+                prop_assert!(c.temperature().is_finite());
+            }
+        }
+    }
 }

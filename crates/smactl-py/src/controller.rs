@@ -218,9 +218,13 @@ impl PyControllerBank {
                         a.nrows()
                     ))));
                 }
+                // A C-ordered array's rows are slices: no copy per actuator and period.
                 a.rows()
                     .into_iter()
-                    .map(|r| Preview::from_slice(&r.to_vec()))
+                    .map(|r| match r.as_slice() {
+                        Some(v) => Preview::from_slice(v),
+                        None => Preview::from_slice(&r.to_vec()),
+                    })
                     .collect()
             }
         };
