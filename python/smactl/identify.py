@@ -984,24 +984,26 @@ def fit(
     th = data.thermal if thermal is None else thermal
     check = check_rows(data)
     if check is None or th.latent_heat_j_per_g <= 0.0:
-        return _fit_with(data, th, provenance, workers)
+        return _fit_with(data, th, provenance, workers, fit_temperatures(data, th))
     # The search trains with an eighth of the starts (the choice, not the curves, is what it
     # is for), then the chosen latent heat is fitted in full.
     quick = max(1, data.settings.starts // 8)
     tried = []
     for m in LATENT_CANDIDATES:
         th_h = with_latent_heat(th, th.latent_heat_j_per_g * m)
-        model = _fit_with(data, th_h, provenance, workers, starts=quick)
-        tried.append((check_rms(model, data, check), th_h.latent_heat_j_per_g))
+        temps = fit_temperatures(data, th_h)
+        model = _fit_with(data, th_h, provenance, workers, temps, starts=quick)
+        tried.append((check_rms(model, data, check, float(temps[check[0] - 1])), th_h, temps))
     best = min(range(len(tried)), key=lambda i: tried[i][0])  # ties: the first (less latent)
-    chosen = with_latent_heat(th, tried[best][1])
+    _, chosen, temps = tried[best]
     search = {
         "method": f"the check predicted as in operation, for each candidate ({quick} starts)",
-        "candidates_j_per_g": [h for _, h in tried],
-        "check_rms": [r for r, _ in tried],
-        "chosen_j_per_g": tried[best][1],
+        "candidates_j_per_g": [h.latent_heat_j_per_g for _, h, _ in tried],
+        "check_rms": [r for r, _, _ in tried],
+        "chosen_j_per_g": chosen.latent_heat_j_per_g,
     }
-    return _fit_with(data, chosen, {**(provenance or {}), "latent_heat": search}, workers)
+    prov = {**(provenance or {}), "latent_heat": search}
+    return _fit_with(data, chosen, prov, workers, temps)
 
 
 def check_rows(data: IdentificationData) -> tuple[int, int] | None:
@@ -1012,15 +1014,16 @@ def check_rows(data: IdentificationData) -> tuple[int, int] | None:
     return None
 
 
-def check_rms(model: _core.Model, data: IdentificationData, rows: tuple[int, int]) -> float:
+def check_rms(
+    model: _core.Model, data: IdentificationData, rows: tuple[int, int], t0: float
+) -> float:
     """RMS error of the offline NPM's prediction of the check (`rows`, see `check_rows`) by a
-    controller with `CHECK_SETTINGS` in open loop, against the measured strain, from the
-    temperature the fit had at its start (the hot rest: fully austenite, on the major loop)."""
+    controller with `CHECK_SETTINGS` in open loop, against the measured strain, from `t0`, the
+    temperature the fit had just before it (the hot rest: fully austenite, on the major loop)."""
     k0, n = rows
-    t0 = fit_temperatures(data, model.thermal)[k0 - 1]
     ctl = _core.Controller(model.to_json(), CHECK_SETTINGS)
     ctl.mode = "open-loop"
-    ctl.reset(float(t0))
+    ctl.reset(t0)
     pred = np.empty(n)
     for i, k in enumerate(range(k0, k0 + n)):
         u = float(data.applied_a[k + 1]) if k + 1 < len(data.t) else 0.0
@@ -1034,10 +1037,11 @@ def _fit_with(
     th: _core.ThermalParams,
     provenance: Mapping[str, Any] | None,
     workers: int | None,
+    temps: np.ndarray,
     starts: int | None = None,
 ) -> _core.Model:
-    """`fit` with one set of thermal parameters (and, for the search, fewer LM starts)."""
-    temps = fit_temperatures(data, th)
+    """`fit` with one set of thermal parameters and the temperatures they give
+    (`fit_temperatures`), and, for the search, fewer LM starts."""
     train = train_settings(data.settings)
     if starts is not None:
         train["starts"] = starts

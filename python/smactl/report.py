@@ -228,14 +228,18 @@ def _network(model: Mapping[str, Any] | None, kind: str, index: int) -> list[flo
 
 
 def for_curves_from_run(
-    run: RunData, actuator: str | None = None, model: Mapping[str, Any] | None = None
+    run: RunData,
+    actuator: str | None = None,
+    model: Mapping[str, Any] | None = None,
+    temperature_c: Array | None = None,
 ) -> list[ForCurve]:
     """The recorded FOR curves of an identification log: per `identify-KIND-I` segment, the
     part from the temperature's turning point on (the maximum for FOD, the minimum for FOA, as
-    `smactl.identify` records it), and the attached (or given) model's network on it."""
+    `smactl.identify` records it), and the attached (or given) model's network on it, on
+    `temperature_c` (default: the fit's, `_fit_temperatures`)."""
     a = run.actuator(actuator)
     model = model if model is not None else model_from_run(run)
-    temps = _fit_temperatures(run, a)
+    temps = _fit_temperatures(run, a) if temperature_c is None else temperature_c
     out = []
     for kind, index, rows in _segments(a):
         temp = temps[rows]
@@ -572,8 +576,9 @@ def _md_figures(figs: Sequence[ReportFigure]) -> str:
 
 def _identification_md(s: IdentificationSection, d: Path) -> str:
     model = s.model if s.model is not None else model_from_run(s.run)
-    curves = for_curves_from_run(s.run, s.actuator, model)
     a = s.run.actuator(s.actuator)
+    temps = _fit_temperatures(s.run, a)
+    curves = for_curves_from_run(s.run, s.actuator, model, temps)
     figs = [
         ReportFigure(
             plots.for_curves(
@@ -584,7 +589,7 @@ def _identification_md(s: IdentificationSection, d: Path) -> str:
         ),
         ReportFigure(
             plots.hysteresis(
-                _fit_temperatures(s.run, a),
+                temps,
                 a.state["strain"],
                 out=d / "identification-hysteresis.png",
                 title="Identification run: strain against temperature",
