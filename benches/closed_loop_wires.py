@@ -42,7 +42,7 @@ def main() -> None:
         backend.open([experiments.ACTUATOR])
         try:
             s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi)
-            th = identify.thermal_for_preset(plant)
+            th = identify.thermal_for_plant(plant)
             model = identify.identify(backend, experiments.ACTUATOR, s, th).model
         finally:
             backend.close()

@@ -44,7 +44,7 @@ def _identified(plant: str, lo: float, hi: float):
     try:
         s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi, levels=7)
         return identify.identify(
-            backend, experiments.ACTUATOR, s, identify.thermal_for_preset(plant)
+            backend, experiments.ACTUATOR, s, identify.thermal_for_plant(plant)
         ).model
     finally:
         backend.close()
@@ -56,14 +56,12 @@ def wire_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathF
     lo, hi = WIRES[plant]
     model = _identified(plant, lo, hi)
     out = tmp_path_factory.mktemp(plant)
-    patch = None if (lo, hi) == (0.15, 0.5) else f'{{"u_min_a": {lo}, "u_max_a": {hi}}}'
     runs: dict[tuple[str, str], RunData] = {}
     for name in experiments.CLOSED_LOOP:
         for ctrl in (*experiments.CONTROLLERS, experiments.ORACLE):
             path = Path(out) / experiments.log_name(name, ctrl)
-            experiments.run(
-                name, ctrl, model, path, plant=plant, settings_json=patch, i_range=(lo, hi)
-            )
+            # The currents: the range the model was identified over (checked below).
+            experiments.run(name, ctrl, model, path, plant=plant)
             runs[(name, ctrl)] = RunData.from_mcap(path)
     return plant, (lo, hi), runs
 

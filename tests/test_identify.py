@@ -35,6 +35,7 @@ from smactl import identify as idf
 from smactl.daq.sim import PlantConfig, SimBackend
 from smactl.mcaplog import McapLogger, read_log, validate_message
 from smactl.model import load_model
+from smactl.runlog import RunData
 
 ACT = "wire"
 OPEN_LOOP_RMS_MAX = 0.006
@@ -76,7 +77,7 @@ def full(tmp_path_factory: pytest.TempPathFactory) -> idf.Identification:
         _backend(),
         ACT,
         idf.IdentifySettings(),
-        idf.thermal_for_preset("flexinol_90c"),
+        idf.thermal_for_plant("flexinol_90c"),
         log_path=log,
         backend_info=info,
     )
@@ -202,17 +203,17 @@ def test_thermal_for_wire_scales_table_2_1() -> None:
     table = {**json.loads(_core.ThermalParams.thesis().to_json()), "latent_heat_j_per_g": 24.18}
     assert json.loads(idf.thermal_for_wire(0.254e-3, 0.1).to_json()) == table
     for preset in ("flexinol_90c", "flexinol_90c_plus10k", "flexinol_90c_thermal10"):
-        assert json.loads(idf.thermal_for_preset(preset).to_json()) == table
+        assert json.loads(idf.thermal_for_plant(preset).to_json()) == table
     bare = idf.thermal_for_wire(0.254e-3, 0.1, latent_heat_j_per_g=0.0)
     assert bare.to_json() == _core.ThermalParams.thesis().to_json()
-    thin = idf.thermal_for_preset("flexinol_90c_thin")
+    thin = idf.thermal_for_plant("flexinol_90c_thin")
     plant = _core.Plant.preset_params("flexinol_90c_thin")
     # The same convection law as the plant's preset: h scales with d^(3n - 1).
     assert thin.h0 == pytest.approx(plant["h_ref_w_per_m2_k"], rel=1e-12)
     assert thin.mass_g == pytest.approx(0.03166 * (0.152 / 0.254) ** 2, rel=1e-12)
     assert thin.diameter_m == 0.152e-3
     with pytest.raises(idf.IdentifyError, match="plant preset 'nope'"):
-        idf.thermal_for_preset("nope")
+        idf.thermal_for_plant("nope")
     with pytest.raises(idf.IdentifyError, match="h0"):
         idf.thermal_from_json('{"h0": -1}')
     with pytest.raises(idf.IdentifyError, match="unknown field `hh`"):
@@ -256,7 +257,7 @@ def test_the_latent_heat_is_chosen_on_the_check(full: idf.Identification) -> Non
     daq = SimBackend({ACT: PlantConfig(seed=3, params={"latent_heat_j_per_kg": 0.0})})
     daq.open([ACT])
     s = idf.IdentifySettings(levels=7)
-    none = idf.identify(daq, ACT, s, idf.thermal_for_preset("flexinol_90c")).model
+    none = idf.identify(daq, ACT, s, idf.thermal_for_plant("flexinol_90c")).model
     lh = json.loads(none.to_json())["provenance"]["latent_heat"]
     assert lh["chosen_j_per_g"] == 0.0 and none.thermal.latent_heat_j_per_g == 0.0
     assert min(lh["check_rms"][1:]) > 1.3 * lh["check_rms"][0]  # measured: 1.7 x
@@ -290,7 +291,7 @@ def test_full_identification_gives_a_valid_model(full: idf.Identification) -> No
     assert full.model.shape == (13, 13)
     assert doc["provenance"]["identify"] == idf.IdentifySettings().to_dict()
     # The wire's thermal parameters, with the latent heat the check chose.
-    expected = json.loads(idf.thermal_for_preset("flexinol_90c").to_json())
+    expected = json.loads(idf.thermal_for_plant("flexinol_90c").to_json())
     expected["latent_heat_j_per_g"] = doc["provenance"]["latent_heat"]["chosen_j_per_g"]
     assert doc["thermal"] == expected
     for kind in ("fod", "foa"):
@@ -379,7 +380,7 @@ def test_default_wire_predicts_a_fresh_random_run(full: idf.Identification) -> N
 def test_other_wires(preset: str, lo: float, hi: float) -> None:
     """Seven levels per family (29 simulated minutes instead of 49; measured as accurate)."""
     s = idf.IdentifySettings(i_min_a=lo, i_max_a=hi, levels=7)
-    res = idf.identify(_backend(preset), ACT, s, idf.thermal_for_preset(preset))
+    res = idf.identify(_backend(preset), ACT, s, idf.thermal_for_plant(preset))
     assert res.model.shape == (7, 7)
     assert all(r["rms"] < FIT_RMS_MAX for r in idf.curve_table(res.model))
     rms = _open_loop_rms(res.model, preset, lo, hi, seed=2)
@@ -454,7 +455,7 @@ def test_fit_from_the_demos_identification_log(tmp_path: Path) -> None:
     refitted into the demo's model."""
     from smactl.demo import _identify
 
-    model, log = _identify(tmp_path, "flexinol_90c", 1, idf.IdentifySettings(), None)
+    model, log = _identify(tmp_path, PlantConfig(), 1, None)
     refit = json.loads(idf.fit_from_log(log).to_json())
     theirs = json.loads(model.to_json())
     for kind in ("fod", "foa"):
@@ -603,6 +604,81 @@ def test_cli_identify_from_a_config(tmp_path: Path) -> None:
     assert "--i-max 0.4 A is outside the actuator's configured current range" in r.stderr
 
 
+def test_cli_identify_a_wire_from_a_file_then_control_it(tmp_path: Path) -> None:
+    """A wire that is not a preset: its geometry gives the thermal model and the current
+    range, the provenance records what differs from the preset, and `smactl sim` on the same
+    file keeps the controller inside the range the model was identified over."""
+    (tmp_path / "wire.toml").write_text("preset = 'flexinol_90c'\n[params]\ndiameter_m = 0.2e-3\n")
+    r = _smactl(
+        "identify",
+        *SHORT,
+        "--plant",
+        "wire.toml",
+        "--seed",
+        "4",
+        "--out",
+        "m.json",
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(load_model(tmp_path / "m.json").to_json())
+    assert doc["provenance"]["backend"] == {
+        "name": "sim",
+        "preset": "flexinol_90c",
+        "params": {"diameter_m": 0.2e-3},
+        "seed": 4,
+        "hardware": False,
+    }
+    assert doc["thermal"]["diameter_m"] == 0.2e-3
+    lo, hi = idf.current_range(idf.thermal_for_wire(0.2e-3, 0.1))
+    assert (doc["provenance"]["identify"]["i_min_a"], doc["provenance"]["identify"]["i_max_a"]) == (
+        lo,
+        hi,
+    )
+    assert 0.1 < lo < 0.15 and 0.3 < hi < 0.5  # a thinner wire than Table 2.1's, less current
+    r = _smactl(
+        "sim",
+        "sine-0.05hz",
+        "--model",
+        "m.json",
+        "--plant",
+        "wire.toml",
+        "--quiet",
+        "--out",
+        "s.mcap",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    a = RunData.from_mcap(tmp_path / "s.mcap").actuator()
+    u = a.control["command_a"]
+    assert u.min() >= lo - 1e-12 and u.max() <= hi + 1e-12
+    assert u.max() > 0.9 * hi  # the range is used, not just respected
+    assert "diameter_m=0.0002" in RunData.from_mcap(tmp_path / "s.mcap").run_info["plant"]
+
+
+def test_current_range_carries_the_thesis_range_to_other_wires() -> None:
+    """Table 2.1's wire gets the thesis's 150-500 mA; another wire the currents at which its
+    thermal model settles at the same temperatures, whatever its length."""
+    ref = _core.ThermalParams.thesis()
+    assert idf.current_range(ref) == idf.THESIS_RANGE_A
+    assert idf.current_range(idf.thermal_for_wire(0.254e-3, 0.1)) == idf.THESIS_RANGE_A
+    for d, length in ((0.152e-3, 0.1), (0.38e-3, 0.05), (0.1e-3, 0.2)):
+        th = idf.thermal_for_wire(d, length)
+        lo, hi = idf.current_range(th)
+        for i, i_ref in ((lo, 0.15), (hi, 0.5)):
+            t_ref = ref.steady_state(i_ref, ref.resistance_ohm)
+            # Rounded to the mA: within half a mA of the exact current, so within its slope.
+            slope = (
+                th.steady_state(i + 1e-4, th.resistance_ohm) - th.steady_state(i, th.resistance_ohm)
+            ) / 1e-4
+            assert abs(th.steady_state(i, th.resistance_ohm) - t_ref) <= 0.5e-3 * slope + 1e-9
+        scale = (d / 0.254e-3) ** (1 + 1.5 * 0.148)
+        assert lo == pytest.approx(0.15 * scale, abs=1e-3) and hi == pytest.approx(
+            0.5 * scale, abs=1e-3
+        )
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -610,8 +686,9 @@ def test_cli_identify_from_a_config(tmp_path: Path) -> None:
         (("--rate", "-0.005"), "identify.rate_a_per_s = -0.005"),
         (("--i-min", "0.6"), "identify.i_max_a = 0.5: must be greater than i_min_a (0.6)"),
         (("--settle", "1e9"), "identify.settle_s"),
-        (("--preset", "nope"), "--preset 'nope': unknown"),
-        (("--backend", "can", "--preset", "flexinol_90c"), "--preset applies to the sim backend"),
+        (("--plant", "nope"), "--plant 'nope': neither a plant preset (flexinol_90c, "),
+        (("--preset", "nope"), "--plant 'nope': neither a plant preset"),
+        (("--backend", "can", "--plant", "flexinol_90c"), "--plant applies to the sim backend"),
         (("--thermal", "missing.json"), "--thermal missing.json: cannot read"),
         (("--latent-heat", "-1"), "latent_heat_j_per_g must be finite and >= 0, got -1"),
         (("--config", "missing.toml"), "missing.toml"),

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from smactl.daq.base import DaqBackend, DaqError, Sample
-from smactl.daq.sim import PlantConfig, SimBackend
+from smactl.daq.sim import PlantConfig, SimBackend, load_plant
 
 
 def run_for(backend: SimBackend, seconds: float, dt: float = 0.03) -> Sample:
@@ -204,3 +204,53 @@ def test_options_model_validates_config_tables():
         SimBackend.Options.model_validate({"plants": {"w": {"colour": 1}}})
     with pytest.raises(ValueError, match="seed"):
         SimBackend.Options.model_validate({"seed": -1})
+
+
+def test_a_wire_from_the_command_line_is_a_preset_or_a_file(tmp_path):
+    assert load_plant("flexinol_90c_thin") == PlantConfig(preset="flexinol_90c_thin")
+    (tmp_path / "w.json").write_text('{"preset": "flexinol_90c_plus10k", "params": {"af_c": 115}}')
+    (tmp_path / "w.toml").write_text("[params]\ndiameter_m = 2e-4\nlength_m = 0.05\n")
+    j, t = load_plant(str(tmp_path / "w.json")), load_plant(str(tmp_path / "w.toml"))
+    assert j == PlantConfig(preset="flexinol_90c_plus10k", params={"af_c": 115.0})
+    assert j.effective_params()["af_c"] == 115.0 and j.effective_params()["as_c"] == 100.0
+    assert t.preset == "flexinol_90c" and t.effective_params()["length_m"] == 0.05
+    assert t.describe() == "flexinol_90c (diameter_m=0.0002, length_m=0.05)"
+    assert t.info("plant") == {
+        "plant": "flexinol_90c",
+        "params": {"diameter_m": 2e-4, "length_m": 0.05},
+    }
+    assert PlantConfig().info() == {"preset": "flexinol_90c"}
+    # The backend builds the plant from the same config.
+    b = SimBackend({"w": t})
+    b.open(["w"])
+    assert b.plant_config("w") is t and b.plant("w").params()["diameter_m"] == 2e-4
+    b.close()
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('{"params": {"diameter_m": 2e-4, "bogus": 1}}', "unknown plant parameter 'bogus'"),
+        ('{"params": {"diameter_m": -1}}', "diameter_m must be > 0, got -1"),
+        ('{"params": {"diameter_m": "thin"}}', "`params` maps parameter names to numbers"),
+        ('{"params": {"diameter_m": true}}', "`params` maps parameter names to numbers"),
+        ('{"preset": "nope"}', "unknown plant preset 'nope'"),
+        ('{"preset": 3}', "`preset` is a preset name, got 3"),
+        ('{"seed": 3}', "unknown key(s) ['seed']"),
+        ("[1, 2]", "a plant file holds an object"),
+        ("{not json", "cannot read the plant file"),
+    ],
+)
+def test_a_bad_plant_file_is_refused_naming_the_file_and_the_cause(tmp_path, text, message):
+    path = tmp_path / "wire.json"
+    path.write_text(text)
+    with pytest.raises(DaqError) as e:
+        load_plant(str(path))
+    assert str(path) in str(e.value) and message in str(e.value)
+
+
+def test_an_unknown_plant_name_lists_the_presets():
+    with pytest.raises(
+        DaqError, match=r"'nope': neither a plant preset \(flexinol_90c, .*\) nor a file"
+    ):
+        load_plant("nope")

@@ -9,7 +9,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,21 +41,24 @@ class DemoResult:
 
 
 def _identify(
-    out: Path, plant: str, seed: int, settings: identify.IdentifySettings, progress: Progress | None
+    out: Path, plant: PlantConfig, seed: int, progress: Progress | None
 ) -> tuple[_core.Model, Path]:
-    """The identification run, logged (the fitted model is attached to its log)."""
+    """The identification run over the wire's current range (`identify.current_range`),
+    logged (the fitted model is attached to its log)."""
     path = out / experiments.log_name("identification", "none")
-    backend = SimBackend({experiments.ACTUATOR: PlantConfig(preset=plant, seed=seed)})
+    backend = SimBackend({experiments.ACTUATOR: replace(plant, seed=seed)})
+    thermal = identify.thermal_for_plant(plant)
+    lo, hi = identify.current_range(thermal)
     cb = (lambda d, n: progress("identification", d, n)) if progress else None
     try:
         backend.open([experiments.ACTUATOR])
         result = identify.identify(
             backend,
             experiments.ACTUATOR,
-            settings,
-            identify.thermal_for_preset(plant),
+            identify.IdentifySettings(i_min_a=lo, i_max_a=hi),
+            thermal,
             log_path=path,
-            backend_info={"name": "sim", "plant": plant, "seed": seed},
+            backend_info={"name": "sim", **plant.info("plant"), "seed": seed},
             progress=cb,
         )
     finally:
@@ -66,21 +69,23 @@ def _identify(
 def run_demo(
     out_dir: str | Path,
     *,
-    plant: str = "flexinol_90c",
+    plant: str | PlantConfig = "flexinol_90c",
     seed: int = 1,
     preset: str = "default",
     sensing: bool = True,
     progress: Progress | None = None,
 ) -> DemoResult:
     """Runs the whole demo into `out_dir` (created; existing logs of the same names are
-    replaced) and returns where everything went."""
+    replaced) on `plant` (a preset name or a `PlantConfig`, e.g. from `load_plant`) and
+    returns where everything went."""
+    wire = PlantConfig(preset=plant) if isinstance(plant, str) else plant
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("*--*.mcap"):
         old.unlink()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    model, id_log = _identify(out, plant, seed, identify.IdentifySettings(), progress)
+    model, id_log = _identify(out, wire, seed, progress)
     model_path = save_model(model, out / "model.json")
     timings["identification"] = time.perf_counter() - t0
     logs = [id_log]
@@ -96,7 +101,7 @@ def run_demo(
             path = out / experiments.log_name(name, ctrl)
             cb = (lambda d, n, lab=f"{name} {ctrl}": progress(lab, d, n)) if progress else None
             experiments.run(
-                name, ctrl, model, path, plant=plant, seed=seed, preset=preset, progress=cb
+                name, ctrl, model, path, plant=wire, seed=seed, preset=preset, progress=cb
             )
             timings[f"{name}--{ctrl}"] = time.perf_counter() - t1
             logs.append(path)
@@ -109,7 +114,7 @@ def run_demo(
         sensing_metrics = run_sensing_demo(out / "sensing", seed=seed)
         timings["sensing"] = time.perf_counter() - t2
     t3 = time.perf_counter()
-    report = write_report(out, _sections(id_log, runs, plant, seed, preset, sensing_metrics))
+    report = write_report(out, _sections(id_log, runs, wire, seed, preset, sensing_metrics))
     timings["report"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     (out / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
@@ -119,7 +124,7 @@ def run_demo(
 def _sections(
     id_log: Path,
     runs: list[tuple[str, str, Path]],
-    plant: str,
+    plant: PlantConfig,
     seed: int,
     preset: str,
     sensing_metrics: dict[str, Any],
@@ -134,7 +139,7 @@ def _sections(
         else:
             closed.append(ExperimentRun(name, ctrl, run, experiments.ACTUATOR))
     notes = [
-        f"Simulated plant `{plant}` (docs/plant.md), seed {seed}; controller preset "
+        f"Simulated plant `{plant.describe()}` (docs/plant.md), seed {seed}; controller preset "
         f"`{preset}`; period {experiments.TS * 1e3:g} ms."
     ]
     for name in experiments.EXPERIMENTS:

@@ -11,7 +11,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ import numpy as np
 from smactl import _core
 from smactl.daq.sim import PlantConfig, SimBackend
 from smactl.mcaplog import LogAttachment, McapLogger, run_metadata
+from smactl.model import identified_range
 from smactl.runner import ActuatorSpec, ControlLoop
 
 ACTUATOR = "wire"
@@ -170,14 +171,20 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
     raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
 
 
-def stage_loads(load: Sequence[tuple[float, float]], plant: str) -> tuple[tuple[float, float], ...]:
-    """An experiment's load changes on `plant`: they are moves of the bias spring's stage,
-    given as the force change they make on `flexinol_90c`'s spring, so on another wire the
-    same move changes the force in proportion to its spring's rate (the thin wire's spring is
-    scaled with its cross-section: same stress, same disturbance)."""
-    rate = _core.Plant.preset_params(plant)["spring_k_n_per_m"]
+def stage_loads(
+    load: Sequence[tuple[float, float]], plant: str | PlantConfig
+) -> tuple[tuple[float, float], ...]:
+    """An experiment's load changes on `plant` (a preset or a `PlantConfig`): they are moves of
+    the bias spring's stage, given as the force change they make on `flexinol_90c`'s spring, so
+    on another wire the same move changes the force in proportion to its spring's rate (the
+    thin wire's spring is scaled with its cross-section: same stress, same disturbance)."""
+    rate = _plant_config(plant).effective_params()["spring_k_n_per_m"]
     ref = _core.Plant.preset_params("flexinol_90c")["spring_k_n_per_m"]
     return tuple((t, dn * rate / ref) for t, dn in load)
+
+
+def _plant_config(plant: str | PlantConfig) -> PlantConfig:
+    return PlantConfig(preset=plant) if isinstance(plant, str) else plant
 
 
 def strain_range(model: _core.Model) -> tuple[float, float]:
@@ -223,39 +230,40 @@ def run(
     model: _core.Model,
     out: str | Path,
     *,
-    plant: str = "flexinol_90c",
+    plant: str | PlantConfig = "flexinol_90c",
     seed: int = 1,
     preset: str = "default",
     settings_json: str | None = None,
     i_range: tuple[float, float] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> RunResult:
-    """Runs one experiment with one controller on a fresh simulated wire, as fast as the CPU
+    """Runs one experiment with one controller on a fresh simulated wire (`plant`: a preset
+    name or a `PlantConfig`; its seed and disturbances are the run's), as fast as the CPU
     allows, logging to `out` (MCAP). `controller` is `anpmpc`, `pid`, `oracle` (the physical
-    floor, see `ORACLE`) or `none` (open loop)."""
-    exp = define(name, *(i_range or (0.15, 0.5)), seed=seed)
+    floor, see `ORACLE`) or `none` (open loop). The currents stay in `i_range` (default: the
+    range the model was identified over, else the controller preset's limits), which becomes
+    the controller's `u_min_a` / `u_max_a` unless `settings_json` sets them."""
+    settings_json = _with_range(settings_json, i_range or identified_range(model))
+    settings = json.loads(_core.controller_settings(preset, settings_json))
+    lo_a, hi_a = settings["u_min_a"], settings["u_max_a"]
+    exp = define(name, lo_a, hi_a, seed=seed)
     want = "none" if exp.open_loop else f"{', '.join(CONTROLLERS)} or {ORACLE}"
     if exp.open_loop != (controller == "none"):
         raise ValueError(f"experiment {name!r} runs with controller {want}, not {controller!r}")
     oracle = controller == ORACLE
     if not (exp.open_loop or oracle or controller in CONTROLLERS):
         raise ValueError(f"unknown controller {controller!r}; expected one of {want}")
-    settings = json.loads(_core.controller_settings(preset, settings_json))
-    lo_a, hi_a = i_range or (settings["u_min_a"], settings["u_max_a"])
     hot, cold = strain_range(model)
+    wire = _plant_config(plant)
     backend = SimBackend(
-        {
-            ACTUATOR: PlantConfig(
-                preset=plant, seed=seed, cooling=exp.cooling, load=stage_loads(exp.load, plant)
-            )
-        }
+        {ACTUATOR: replace(wire, seed=seed, cooling=exp.cooling, load=stage_loads(exp.load, wire))}
     )
     mode = "open-loop" if exp.open_loop or oracle else CONTROLLERS[controller]
     meta = run_metadata(
         "sim",
         experiment=name,
         controller=controller,
-        plant=plant,
+        plant=wire.describe(),
         seed=seed,
         controller_preset=preset,
         notes=exp.notes,
@@ -315,6 +323,16 @@ def run(
     return RunResult(
         Path(out), name, controller, n, time.perf_counter() - start, int(stats.get("dropped", 0))
     )
+
+
+def _with_range(settings_json: str | None, i_range: tuple[float, float] | None) -> str | None:
+    """The settings patch with `u_min_a` / `u_max_a` from `i_range` where it does not set them."""
+    if i_range is None:
+        return settings_json
+    patch = json.loads(settings_json) if settings_json else {}
+    if not isinstance(patch, dict):
+        raise ValueError(f"controller settings: expected a JSON object, got {settings_json!r}")
+    return json.dumps({"u_min_a": i_range[0], "u_max_a": i_range[1], **patch})
 
 
 def log_name(experiment: str, controller: str) -> str:

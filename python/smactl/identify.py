@@ -72,7 +72,8 @@ from scipy.optimize import isotonic_regression
 
 from smactl import _core, analysis
 from smactl.config import HARD_MAX_CURRENT_A
-from smactl.daq.base import DaqBackend
+from smactl.daq.base import DaqBackend, DaqError
+from smactl.daq.sim import PlantConfig
 from smactl.mcaplog import LogAttachment, LogContents, McapLogger, read_log, run_metadata
 from smactl.model import build_model
 
@@ -132,15 +133,19 @@ class IdentifyError(ValueError):
 # ---- settings ---------------------------------------------------------------------------------
 
 
+#: The thesis's protocol currents (section 2.7.1), A, on its wire (Table 2.1).
+THESIS_RANGE_A = (0.15, 0.5)
+
+
 @dataclass(frozen=True)
 class IdentifySettings:
     """The identification protocol (see the module doc). Defaults are the thesis's: 13 FOD and
     13 FOA curves between 150 and 500 mA at 5 mA/s, Ts = 30 ms."""
 
     #: Lowest current, A (the FOD curves' rest, the FOA curves' lowest reversal).
-    i_min_a: float = 0.15
+    i_min_a: float = THESIS_RANGE_A[0]
     #: Highest current, A (the FOA curves' rest, the FOD curves' highest reversal).
-    i_max_a: float = 0.5
+    i_max_a: float = THESIS_RANGE_A[1]
     #: Curves per family.
     levels: int = 13
     #: Ramp rate, A/s.
@@ -341,16 +346,37 @@ def with_latent_heat(thermal: _core.ThermalParams, j_per_g: float) -> _core.Ther
     return thermal_from_json(json.dumps(doc), "latent heat")
 
 
-def thermal_for_preset(preset: str) -> _core.ThermalParams:
+def thermal_for_plant(plant: str | PlantConfig) -> _core.ThermalParams:
     """The thermal parameters a user of a simulated wire knows: its geometry (`thermal_for_wire`
-    of the preset's diameter and length). What a datasheet does not say (the +10 K batch, the
-    10 % stronger convection and lower heat capacity of `flexinol_90c_thermal10`) stays unknown,
-    as on a real bench."""
+    of its diameter and length; `plant` a preset name or a `PlantConfig`). What a datasheet does
+    not say (the +10 K batch, the 10 % stronger convection and lower heat capacity of
+    `flexinol_90c_thermal10`) stays unknown, as on a real bench."""
+    config = PlantConfig(preset=plant) if isinstance(plant, str) else plant
     try:
-        p = _core.Plant.preset_params(preset)
-    except _core.SmactlError as e:
-        raise IdentifyError(f"plant preset {preset!r}: {e}") from e
+        p = config.effective_params()
+    except DaqError as e:
+        raise IdentifyError(str(e)) from e
     return thermal_for_wire(p["diameter_m"], p["length_m"])
+
+
+def current_range(thermal: _core.ThermalParams) -> tuple[float, float]:
+    """`THESIS_RANGE_A` carried over to another wire: the currents at which its thermal model
+    settles at the temperatures Table 2.1's wire settles at with 150 and 500 mA (36 and 130 C),
+    rounded to the mA. Table 2.1's own wire gets (0.15, 0.5); with `thermal_for_wire` the range
+    scales as `d^(1 + 1.5 n)` and does not depend on the length."""
+    ref = _core.ThermalParams.thesis()
+    lo, hi = (
+        round(
+            thermal.steady_current(ref.steady_state(i, ref.resistance_ohm), thermal.resistance_ohm),
+            3,
+        )
+        for i in THESIS_RANGE_A
+    )
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise IdentifyError(
+            f"no usable current range from these thermal parameters: [{lo}, {hi}] A"
+        )
+    return lo, hi
 
 
 def thermal_from_json(text: str, source: str = "thermal parameters") -> _core.ThermalParams:

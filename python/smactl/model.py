@@ -8,6 +8,7 @@ name the file.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -60,6 +61,15 @@ def build_model(
         "provenance": provenance,
     }
     return parse_model(json.dumps(doc, allow_nan=False), source="identified model")
+
+
+def identified_range(model: _core.Model) -> tuple[float, float] | None:
+    """The current range the model was identified over (`provenance.identify`), A, or None
+    (a model without that record): outside it the curves are extrapolated."""
+    ident = json.loads(model.to_json()).get("provenance", {}).get("identify", {})
+    lo, hi = ident.get("i_min_a"), ident.get("i_max_a")
+    ok = all(isinstance(v, int | float) and math.isfinite(v) for v in (lo, hi))
+    return (float(lo), float(hi)) if ok and lo < hi else None
 
 
 def save_model(model: _core.Model, path: str | os.PathLike[str]) -> Path:

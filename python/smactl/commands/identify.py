@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,9 +26,11 @@ from smactl.daq.base import DaqBackend
 from smactl.identify import (
     IdentifyError,
     IdentifySettings,
+    current_range,
     curve_table,
     fit_from_log,
     identify,
+    thermal_for_plant,
     thermal_for_wire,
     thermal_from_json,
     with_latent_heat,
@@ -67,12 +69,21 @@ def register(sub: Any) -> None:
     src = p.add_argument_group("backend")
     src.add_argument("--config", type=Path, help="daemon config (TOML): backend and actuator")
     src.add_argument("--backend", help="backend without a config: sim (default) or module:Class")
-    src.add_argument("--preset", help="sim: plant preset (default flexinol_90c)")
+    src.add_argument(
+        "--plant",
+        "--preset",
+        dest="plant",
+        help="sim: the wire, a plant preset or a JSON/TOML file of `preset` and `params` "
+        "(docs/plant.md; default flexinol_90c)",
+    )
     src.add_argument("--seed", type=_integer, help="sim: noise seed (default 0)")
     src.add_argument(
         "--actuator", help=f"actuator name (default: the config's first, else {DEFAULT_ACTUATOR})"
     )
-    prot = p.add_argument_group("protocol (defaults: the thesis's)")
+    prot = p.add_argument_group(
+        "protocol (defaults: the thesis's; the current range carried to the wire's thermal "
+        "model, see docs/identification.md)"
+    )
     prot.add_argument("--i-min", type=_number, help="lowest current, A (default 0.15)")
     prot.add_argument("--i-max", type=_number, help="highest current, A (default 0.5)")
     prot.add_argument("--levels", type=_integer, help="curves per family (default 13)")
@@ -122,11 +133,15 @@ def _one_line(err: BaseException) -> str:
 
 
 def _settings(
-    args: argparse.Namespace, limits: tuple[float, float] | None, ts: float | None
+    args: argparse.Namespace,
+    limits: tuple[float, float] | None,
+    ts: float | None,
+    thermal: _core.ThermalParams,
 ) -> IdentifySettings:
+    """The protocol: the flags over the defaults, the current range defaulting to the
+    configured limits, else to the thesis's range carried to the wire (`current_range`)."""
     kw: dict[str, Any] = {}
-    if limits is not None:
-        kw["i_min_a"], kw["i_max_a"] = limits
+    kw["i_min_a"], kw["i_max_a"] = limits if limits is not None else current_range(thermal)
     if ts is not None:
         kw["ts"] = ts
     for arg, key in (
@@ -186,11 +201,12 @@ class _Source:
 
 
 def _backend(args: argparse.Namespace) -> _Source:
+    from smactl.daq.base import DaqError
     from smactl.daq.plugins import create_backend
-    from smactl.daq.sim import PlantConfig, SimBackend
+    from smactl.daq.sim import SimBackend, load_plant
 
     if args.config is not None:
-        for flag in ("backend", "preset", "seed"):
+        for flag in ("backend", "plant", "seed"):
             if getattr(args, flag) is not None:
                 raise IdentifyError(f"--{flag} cannot be combined with --config (the config says)")
         from smactl.config import load_config
@@ -215,23 +231,33 @@ def _backend(args: argparse.Namespace) -> _Source:
     actuator = args.actuator or DEFAULT_ACTUATOR
     name = args.backend or "sim"
     if name == "sim":
-        preset = args.preset or "flexinol_90c"
         seed = 0 if args.seed is None else args.seed
         if not 0 <= seed < 1 << 64:
             raise IdentifyError(f"--seed {seed}: must be in [0, 2^64)")
-        if preset not in _core.Plant.presets():
-            raise IdentifyError(
-                f"--preset {preset!r}: unknown, expected one of {', '.join(_core.Plant.presets())}"
-            )
-        daq = SimBackend({actuator: PlantConfig(preset=preset, seed=seed)})
-        info = {"name": "sim", "preset": preset, "seed": seed}
+        try:
+            wire = load_plant(args.plant or "flexinol_90c")
+        except DaqError as e:
+            raise IdentifyError(f"--plant {e}") from e
+        daq = SimBackend({actuator: replace(wire, seed=seed)})
+        info = {"name": "sim", **wire.info(), "seed": seed}
     else:
-        for flag in ("preset", "seed"):
+        for flag in ("plant", "seed"):
             if getattr(args, flag) is not None:
                 raise IdentifyError(f"--{flag} applies to the sim backend only, not {name!r}")
         daq = create_backend(name, {})
         info = {"name": name}
     return _Source(daq, actuator, [actuator], [], None, None, info, [])
+
+
+def _known_thermal(daq: DaqBackend, actuator: str) -> _core.ThermalParams:
+    """Without --thermal: Table 2.1 scaled to a simulated wire's geometry, else Table 2.1's
+    wire, both with Flexinol's latent heat (`thermal_for_wire`)."""
+    from smactl.daq.sim import SimBackend
+
+    if isinstance(daq, SimBackend):
+        return thermal_for_plant(daq.plant_config(actuator))
+    ref = _core.ThermalParams.thesis()
+    return thermal_for_wire(ref.diameter_m, ref.length_m)
 
 
 def _print_table(model: _core.Model) -> None:
@@ -248,7 +274,6 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from smactl.config import ConfigError
     from smactl.daq.base import DaqError
     from smactl.daq.plugins import PluginError
-    from smactl.daq.sim import SimBackend
     from smactl.model import ModelError, save_model
 
     log_path = args.log if args.log is not None else args.out.with_suffix(".mcap")
@@ -259,19 +284,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
         _check_output(log_path, args.force, "log")
         src = _backend(args)
         daq, actuator, info = src.daq, src.actuator, src.info
-        settings = _settings(args, src.limits, src.ts)
-        thermal = _thermal(args.thermal)
+        thermal = _thermal(args.thermal) or _known_thermal(daq, actuator)
+        if args.latent_heat is not None:
+            thermal = with_latent_heat(thermal, args.latent_heat)
+        settings = _settings(args, src.limits, src.ts, thermal)
         daq.open(src.names, src.sensors)
         try:
-            if thermal is None:
-                if isinstance(daq, SimBackend):
-                    p = daq.plant(actuator).params()
-                    thermal = thermal_for_wire(p["diameter_m"], p["length_m"])
-                else:
-                    ref = _core.ThermalParams.thesis()
-                    thermal = thermal_for_wire(ref.diameter_m, ref.length_m)
-            if args.latent_heat is not None:
-                thermal = with_latent_heat(thermal, args.latent_heat)
             others = {n: 0.0 for n in src.names if n != actuator}
             if others:
                 daq.command(others)

@@ -9,7 +9,16 @@ from typing import Any
 
 from smactl import experiments
 from smactl.commands.common import fail, progress_bar
+from smactl.daq.base import DaqError
+from smactl.daq.sim import PlantConfig, load_plant
 from smactl.model import ModelError, load_model
+
+
+def _plant(spec: str) -> PlantConfig:
+    try:
+        return load_plant(spec)
+    except DaqError as e:
+        fail(f"--plant {e}")
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -17,6 +26,7 @@ def _sim(args: argparse.Namespace) -> int:
         model = load_model(args.model)
     except ModelError as e:
         fail(str(e))
+    plant = _plant(args.plant)
     controller = args.controller or (
         "none" if args.experiment in experiments.OPEN_LOOP else "anpmpc"
     )
@@ -29,7 +39,7 @@ def _sim(args: argparse.Namespace) -> int:
             controller,
             model,
             out,
-            plant=args.plant,
+            plant=plant,
             seed=args.seed,
             preset=args.preset,
             settings_json=args.settings,
@@ -51,7 +61,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     res = run_demo(
         args.out,
-        plant=args.plant,
+        plant=_plant(args.plant),
         seed=args.seed,
         preset=args.preset,
         sensing=not args.no_sensing,
@@ -68,7 +78,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--plant",
         default="flexinol_90c",
-        help="simulated wire preset (see docs/plant.md; default %(default)s)",
+        help="the simulated wire: a preset, or a JSON/TOML file of `preset` and the `params` "
+        "that differ from it (docs/plant.md; default %(default)s)",
     )
     p.add_argument("--seed", type=int, default=1, help="noise seed (default %(default)s)")
     p.add_argument(
@@ -89,7 +100,12 @@ def register(sub: Any) -> None:
         "simulated wire as fast as the CPU allows and logs it to MCAP.",
     )
     p.add_argument("experiment", choices=experiments.EXPERIMENTS)
-    p.add_argument("--model", required=True, help="model file (from `smactl identify`)")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model file (from `smactl identify`); the currents stay in the range it was "
+        "identified over unless --settings sets u_min_a / u_max_a",
+    )
     p.add_argument(
         "--controller",
         choices=[*experiments.CONTROLLERS, experiments.ORACLE, "none"],

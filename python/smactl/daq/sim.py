@@ -22,12 +22,15 @@ counted in `input_faults`.
 
 from __future__ import annotations
 
+import json
 import math
 import time
+import tomllib
 import zlib
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -76,6 +79,75 @@ class PlantConfig:
             cooling=tuple(tuple(float(x) for x in e) for e in m.get("cooling", ())),
             load=tuple((float(t), float(d)) for t, d in m.get("load", ())),
         )
+
+    def effective_params(self) -> dict[str, float]:
+        """The plant's parameters: the preset's with `params` laid over them (validated by
+        building the plant; a bad preset or value raises `DaqError` naming it)."""
+        try:
+            return Plant(
+                params=dict(self.params) if self.params else None, preset=self.preset
+            ).params()
+        except SmactlError as e:
+            raise DaqError(f"sim: plant {self.describe()}: {e}") from e
+
+    def info(self, key: str = "preset") -> dict[str, Any]:
+        """The preset under `key` and the changed `params` (when any), for a provenance."""
+        return {key: self.preset, **({"params": dict(self.params)} if self.params else {})}
+
+    def describe(self) -> str:
+        """The preset, and the parameters changed from it: `flexinol_90c (diameter_m=0.0002)`."""
+        if not self.params:
+            return self.preset
+        changed = ", ".join(f"{k}={v:g}" for k, v in sorted(self.params.items()))
+        return f"{self.preset} ({changed})"
+
+
+def load_plant(spec: str) -> PlantConfig:
+    """A simulated wire from the command line: a preset name (`Plant.presets()`), or a JSON or
+    TOML file holding a `preset` (default flexinol_90c) and the `params` that differ from it,
+    as a `[daq.options.plants.NAME]` table does (docs/plant.md). The seed and the
+    disturbances come from elsewhere (`--seed`, the experiment), so the file may not set them.
+    Validated here: a bad file, key, name or value raises `DaqError` naming it."""
+    if spec in Plant.presets():
+        return PlantConfig(preset=spec)
+    path = Path(spec)
+    if not path.is_file():
+        raise DaqError(
+            f"{spec!r}: neither a plant preset ({', '.join(Plant.presets())}) nor a file"
+        )
+    doc = _read_plant_file(path)
+    preset, params = doc.get("preset", "flexinol_90c"), doc.get("params", {})
+    if not isinstance(preset, str):
+        raise DaqError(f"{path}: `preset` is a preset name, got {preset!r}")
+    if not isinstance(params, dict) or not all(_is_number(v) for v in params.values()):
+        raise DaqError(f"{path}: `params` maps parameter names to numbers, got {params!r}")
+    config = PlantConfig(preset=preset, params={k: float(v) for k, v in params.items()})
+    try:
+        config.effective_params()
+    except DaqError as e:
+        raise DaqError(f"{path}: {e}") from e
+    return config
+
+
+def _read_plant_file(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+        doc = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise DaqError(f"{path}: cannot read the plant file: {e}") from e
+    if not isinstance(doc, dict):
+        raise DaqError(f"{path}: a plant file holds an object with `preset` and `params`")
+    extra = sorted(set(doc) - {"preset", "params"})
+    if extra:
+        raise DaqError(
+            f"{path}: unknown key(s) {extra}; a plant file holds `preset` and `params` only "
+            "(the seed is --seed, the disturbances are the experiment's)"
+        )
+    return doc
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 class SimPlantOptions(BaseModel):
@@ -332,7 +404,7 @@ class SimBackend:
         if stray:
             raise DaqError(f"sim: plant settings for actuators that are not opened: {stray}")
         for name in names:
-            cfg = self._configs.get(name, self._default)
+            cfg = self.plant_config(name)
             try:
                 plant = Plant(
                     params=dict(cfg.params) if cfg.params else None,
@@ -409,6 +481,10 @@ class SimBackend:
         """The seed an actuator gets when its settings name none: the backend's seed and the
         name's CRC-32, mixed (deterministic across runs and machines)."""
         return (self.seed * _SEED_MIX + zlib.crc32(name.encode())) & _U64
+
+    def plant_config(self, name: str) -> PlantConfig:
+        """How actuator `name`'s plant is (or will be) built: its settings, else the default."""
+        return self._configs.get(name, self._default)
 
     def plant(self, name: str) -> Plant:
         """The plant behind actuator `name` (to schedule disturbances while running, say)."""
