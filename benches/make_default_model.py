@@ -4,7 +4,7 @@ The daemon and the demo use it when no model file is configured. It is the thesi
 (13 FOD + 13 FOA curves, 150-500 mA at 5 mA/s) run on the default simulated wire
 (`flexinol_90c`, noise seed 0), exactly what this command does:
 
-    smactl identify --backend sim --preset flexinol_90c --seed 0 \
+    smactl identify --backend sim --plant flexinol_90c --seed 0 \
         --out python/smactl/data/default_model.json --log DIR/default_model.mcap
 
 Usage:
@@ -29,7 +29,7 @@ from pathlib import Path
 from smactl.cli import main as smactl
 
 SHIPPED = Path(__file__).resolve().parents[1] / "python" / "smactl" / "data" / "default_model.json"
-ARGS = ["identify", "--backend", "sim", "--preset", "flexinol_90c", "--seed", "0", "--force"]
+ARGS = ["identify", "--backend", "sim", "--plant", "flexinol_90c", "--seed", "0", "--force"]
 
 
 def generate(out: Path, log_dir: Path, quiet: bool = False) -> None:

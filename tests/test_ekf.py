@@ -70,6 +70,9 @@ def settings_for(kind: str, iterations: int) -> dict:
     if kind == "tight":
         # Guards near the typical step, so both sides of each decision are compared.
         s.update(max_curve_dev=3e-4, max_weight_step=3e-3, max_post_ratio=1.0, post_slack=0.0)
+    if kind == "direction":
+        # The controller's default: no update may turn a branch further against the wire.
+        s.update(max_wrong_way=0.0)
     return s
 
 
@@ -109,7 +112,7 @@ history = st.lists(st.floats(20.0, 130.0), min_size=0, max_size=25)
     hist=history,
     t=st.floats(20.0, 130.0),
     dy=st.floats(-5e-3, 5e-3),
-    kind=st.sampled_from(["default", "thesis", "pull", "identity", "tight"]),
+    kind=st.sampled_from(["default", "thesis", "pull", "identity", "tight", "direction"]),
     iterations=st.integers(1, 3),
 )
 def test_one_update_matches_reference(tables, hist, t, dy, kind, iterations):
@@ -139,7 +142,7 @@ def test_one_update_matches_reference(tables, hist, t, dy, kind, iterations):
 @given(
     tables=random_tables(),
     temps=st.lists(st.floats(20.0, 130.0), min_size=5, max_size=40),
-    kind=st.sampled_from(["default", "thesis", "tight"]),
+    kind=st.sampled_from(["default", "thesis", "tight", "direction"]),
     seed=st.integers(0, 2**32 - 1),
 )
 @example(

@@ -450,6 +450,10 @@ class AnpmReference:
         self.diverged = False
         self.mem = _EkfNpm(self.tables, reversal_eps_c)
         self.mem.init(float(lv["heating"][0]))
+        # Npm::major_direction: the major ascending curve from the lowest FOA level to the top.
+        lo, hi = lv["heating"][0], lv["heating"][-1]
+        span = mlp_value(wt["heating"][0], lo) - mlp_value(wt["heating"][0], hi)
+        self.direction = -1.0 if span > 0 else 1.0
 
     def _block(self, b: str, i: int) -> Array:
         if self.key is not None and self.key[0] == b and self.key[1] == i:
@@ -476,8 +480,8 @@ class AnpmReference:
         return r
 
     def _reject(self, reason: str, out: dict) -> dict:
-        # The curve band is a designed limit, not divergence (as in the core).
-        if reason != "curve_deviation":
+        # The curve band and the direction are designed limits, not divergence (as in the core).
+        if reason not in ("curve_deviation", "wrong_way"):
             self.consecutive += 1
             if self.consecutive >= self.s["max_consecutive_rejections"]:
                 self.diverged = True
@@ -544,7 +548,8 @@ class AnpmReference:
             return self._reject("post_fit_worse", out)
         if s["max_curve_dev"] is not None:
             levels = self.tables[b][0]
-            ts = np.linspace(levels[0], levels[-1], s["curve_dev_points"])
+            grid = np.linspace(levels[0], levels[-1], s["curve_dev_points"])
+            ts = np.append(grid, [t, t if anchor is None else anchor[0]])
             dev = 0.0
             for used, sl in ((c1 > 0, slice(0, 7)), (c2 > 0, slice(7, 14))):
                 if used:
@@ -552,6 +557,11 @@ class AnpmReference:
                     dev = max(dev, float(np.max(d)))
             if dev > s["max_curve_dev"]:
                 return self._reject("curve_deviation", out)
+        if s.get("max_wrong_way") is not None and anchor is not None:
+            sign = math.copysign(1.0, t - anchor[0])  # f64::signum
+            before, after = (-self.direction * (v - anchor[1]) * sign for v in (y - e, y - post))
+            if after > s["max_wrong_way"] and after > before:
+                return self._reject("wrong_way", out)
         cap = s["p_max"] * metric
         d = np.where(np.diag(p) > cap, np.sqrt(cap / np.diag(p)), 1.0)
         p = p * np.outer(d, d)

@@ -186,6 +186,7 @@ impl Default for ControllerSettings {
             // inverts at the wrong temperature.
             ekf: EkfSettings {
                 max_curve_dev: Some(0.003),
+                max_wrong_way: Some(WRONG_WAY_STRAIN),
                 ..EkfSettings::default()
             },
             pid: PidSettings::default(),
@@ -335,6 +336,14 @@ fn merge(base: serde_json::Value, patch: serde_json::Value) -> serde_json::Value
         (_, p) => p,
     }
 }
+
+/// How far (strain) the EKF may turn a branch against the wire's direction
+/// ([`EkfSettings::max_wrong_way`]) in the default settings: not at all. A tolerance lets the
+/// wrongness grow by that much at every new reversal (the estimate dithering in a dead band
+/// makes many): on a simulated wire whose EKF had turned a cooling branch the wrong way (0.05
+/// Hz sine RMS 0.0030, the PID 0.0025), 0 gave 0.00054, 1e-4 and 5e-4 still 0.0030; on the four
+/// presets x 3 seeds 0 and 1e-4 are within 1 % of each other (docs/mpc.md).
+pub const WRONG_WAY_STRAIN: f64 = 0.0;
 
 /// Longest setpoint preview a step takes; the MPC holds the last value beyond it.
 pub const PREVIEW_MAX: usize = 32;

@@ -123,11 +123,23 @@ pub struct EkfSettings {
     /// Absolute slack (strain) of the post-fit test, so updates at the noise floor pass.
     pub post_slack: f64,
     /// If set, an adapted curve may differ from its offline curve by at most this (strain) at
-    /// every one of [`Self::curve_dev_points`] temperatures spread over its table's levels; an
-    /// update that would bend it further is rejected.
+    /// every one of [`Self::curve_dev_points`] temperatures spread over its table's levels, and
+    /// at the two temperatures the update fits through (the sample's and the branch's anchor
+    /// `T_mem` of (2.20)); an update that would bend it further is rejected. Without the last
+    /// two, a narrow bump between grid points passes: the update can move `f(T_mem)`, which
+    /// shifts the whole branch, and a later reversal near `T_mem` inherits the bump.
     pub max_curve_dev: Option<f64>,
     /// Number of temperatures (>= 2) for the curve-deviation test.
     pub curve_dev_points: u32,
+    /// If set, an update that turns the active branch the wrong way between its anchor
+    /// `T_mem` and the sample by more than this (strain), and further than the prior did, is
+    /// rejected. Every branch of a wire moves the way its major loop does
+    /// ([`Npm::major_direction`]); where the wire sits in a dead band and the estimate is off,
+    /// the anchor pins the branch and the only way to fit the offset is a slope of the wrong
+    /// sign, which the predictive controller then follows (it held a wire that had to cool at
+    /// the current of its target for 10 s, seen on a simulated wire). The output correction
+    /// takes offsets instead. Missing in JSON: none.
+    pub max_wrong_way: Option<f64>,
     /// Length, in accepted updates, of the running mean squares the divergence test compares.
     pub divergence_window: u32,
     /// Divergence: the adapted model's running RMS one-step error exceeds this many times the
@@ -188,6 +200,7 @@ impl Default for EkfSettings {
             post_slack: 1e-6,
             max_curve_dev: Some(0.03),
             curve_dev_points: 12,
+            max_wrong_way: None,
             divergence_window: 200,
             divergence_ratio: 2.0,
             divergence_floor: 1e-3,
@@ -215,6 +228,7 @@ impl EkfSettings {
             post_slack: 1e-6,
             max_curve_dev: None,
             curve_dev_points: 12,
+            max_wrong_way: None,
             divergence_window: 200,
             divergence_ratio: 10.0,
             divergence_floor: 1e-2,
@@ -268,6 +282,11 @@ impl EkfSettings {
         if let Some(d) = self.max_curve_dev {
             if !(d.is_finite() && d > 0.0) {
                 return bad("max_curve_dev", &d, "finite and > 0, or null");
+            }
+        }
+        if let Some(d) = self.max_wrong_way {
+            if !(d.is_finite() && d >= 0.0) {
+                return bad("max_wrong_way", &d, "finite and >= 0, or null");
             }
         }
         if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
@@ -336,6 +355,9 @@ pub enum RejectReason {
     PostFitWorse,
     /// An adapted curve left the band [`EkfSettings::max_curve_dev`] around its offline curve.
     CurveDeviation,
+    /// The update turned the active branch against the wire's direction
+    /// ([`EkfSettings::max_wrong_way`]).
+    WrongWay,
 }
 
 /// Outcome of one update.
@@ -375,6 +397,7 @@ impl EkfStatus {
                 RejectReason::WeightBound => "weight_bound",
                 RejectReason::PostFitWorse => "post_fit_worse",
                 RejectReason::CurveDeviation => "curve_deviation",
+                RejectReason::WrongWay => "wrong_way",
             },
         })
     }
@@ -448,6 +471,9 @@ pub struct Anpm {
     foa_scale: Vec<Weights>,
     #[serde(skip)]
     fod_scale: Vec<Weights>,
+    /// The offline model's [`Npm::major_direction`], for [`EkfSettings::max_wrong_way`].
+    #[serde(skip)]
+    direction: f64,
 }
 
 /// Deserialised form of [`Anpm`], validated before it becomes one.
@@ -535,6 +561,7 @@ impl TryFrom<AnpmRepr> for Anpm {
         Ok(Self {
             foa_scale: scales(&r.offline, Branch::Heating, r.settings.scaling),
             fod_scale: scales(&r.offline, Branch::Cooling, r.settings.scaling),
+            direction: r.offline.major_direction(),
             settings: r.settings,
             npm: r.npm,
             offline: r.offline,
@@ -595,6 +622,7 @@ impl Anpm {
             fod_cov: fod_scale.iter().map(p0).collect(),
             foa_scale,
             fod_scale,
+            direction: npm.major_direction(),
             offline: npm.clone(),
             npm,
             stats: DivergenceStats::default(),
@@ -803,10 +831,13 @@ impl Anpm {
                 report.innovation_post = rej.post;
                 report.iterations = rej.iterations;
                 self.health.rejected += 1;
-                // The curve band is a designed limit (the model has moved as far from the
-                // offline curve as it may), not a sign of a failing filter: it does not count
-                // toward divergence.
-                if rej.reason != RejectReason::CurveDeviation {
+                // The curve band and the direction are designed limits (the model has moved as
+                // far from the offline curve as it may), not signs of a failing filter: they
+                // do not count toward divergence.
+                if !matches!(
+                    rej.reason,
+                    RejectReason::CurveDeviation | RejectReason::WrongWay
+                ) {
                     self.health.consecutive_rejected += 1;
                     if self.health.consecutive_rejected
                         >= u64::from(self.settings.max_consecutive_rejections)
@@ -924,8 +955,17 @@ impl Anpm {
             return Err(reject(RejectReason::PostFitWorse, post, done));
         }
         if let Some(dev) = s.max_curve_dev {
-            if self.curve_deviation(active.branch, &w, &w_off, m1, m2) > dev {
+            let fitted = [t, active.anchor.map_or(t, |e| e.t)];
+            if self.curve_deviation(active.branch, &w, &w_off, m1, m2, fitted) > dev {
                 return Err(reject(RejectReason::CurveDeviation, post, done));
+            }
+        }
+        if let (Some(tol), Some(e)) = (s.max_wrong_way, active.anchor) {
+            // Positive: the branch runs against the wire's direction from its anchor to t.
+            let wrong = |y: f64| -self.direction * (y - e.y) * (t - e.t).signum();
+            let (before, after) = (wrong(y_meas - innovation), wrong(y_meas - post));
+            if after > tol && after > before {
+                return Err(reject(RejectReason::WrongWay, post, done));
             }
         }
         // Covariance cap: D P D with D_ii = sqrt(cap_i / P_ii) where P_ii > cap_i = p_max S_ii
@@ -958,6 +998,7 @@ impl Anpm {
         w_off: &PairWeights,
         m1: bool,
         m2: bool,
+        fitted: [f64; 2],
     ) -> f64 {
         let levels = &self.npm.table(branch).levels;
         let (lo, hi) = match (levels.first(), levels.last()) {
@@ -972,8 +1013,8 @@ impl Anpm {
             }
             let a: mlp::Weights = w.fixed_rows::<N_WEIGHTS>(off).into_owned();
             let b: mlp::Weights = w_off.fixed_rows::<N_WEIGHTS>(off).into_owned();
-            for j in 0..n {
-                let temp = lo + (hi - lo) * f64::from(j) / f64::from(n - 1);
+            let grid = (0..n).map(|j| lo + (hi - lo) * f64::from(j) / f64::from(n - 1));
+            for temp in grid.chain(fitted) {
                 let d = (mlp::value(&a, temp) - mlp::value(&b, temp)).abs();
                 // A NaN difference is the worst of all.
                 if d.is_nan() {
@@ -1386,6 +1427,109 @@ mod tests {
             assert_eq!(a.health().rejected, 40);
             assert!(a.diverged() == (40 >= settings.max_consecutive_rejections));
         }
+    }
+
+    /// Deviation of the active pair's adapted curves from the offline ones at `temp`.
+    fn pair_dev(a: &Anpm, active: &Active, temp: f64) -> f64 {
+        let (tab, off) = (
+            a.npm().table(active.branch),
+            a.offline().table(active.branch),
+        );
+        [active.pair.i1, active.pair.i2]
+            .iter()
+            .map(|&i| (mlp::value(&tab.weights[i], temp) - mlp::value(&off.weights[i], temp)).abs())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn the_band_holds_where_the_update_fits_not_only_on_the_grid() {
+        // A grid of two points (the table's ends) says nothing about the middle: the band
+        // must still hold at the sample and at the branch's anchor, where the update bends
+        // the curves (a bump at T_mem shifts every later prediction of the branch).
+        let npm = synthetic();
+        let band = 1e-3;
+        let s = EkfSettings {
+            max_curve_dev: Some(band),
+            curve_dev_points: 2,
+            ..EkfSettings::default()
+        };
+        let mut a = Anpm::new(npm.clone(), s).unwrap();
+        let mut m = npm.init(30.0);
+        let (mut updated, mut kept_in_band) = (0, 0);
+        for k in 0..4000 {
+            // Minor loops through the transformation, the wire 4e-3 longer than the model.
+            let t = 60.0 + 25.0 * (k as f64 * 0.013).sin() + 8.0 * (k as f64 * 0.071).sin();
+            let y = a.offline().output(&a.offline().active(&m), t) + 4e-3;
+            let (_, r) = a.step(&mut m, t, y);
+            let active = a.npm().active(&m);
+            match r.status {
+                EkfStatus::Updated => {
+                    updated += 1;
+                    let anchor = active.anchor.map_or(t, |e| e.t);
+                    for temp in [t, anchor] {
+                        assert!(pair_dev(&a, &active, temp) <= band, "k {k} at {temp}");
+                    }
+                }
+                EkfStatus::Rejected(RejectReason::CurveDeviation) => kept_in_band += 1,
+                _ => {}
+            }
+        }
+        assert!(
+            updated > 100 && kept_in_band > 0,
+            "{updated} {kept_in_band}"
+        );
+    }
+
+    /// Updates and wrong-way rejections on cooling branches whose adapted curves run the
+    /// wrong way (the FOD outputs mirrored: the wire shortens as it cools), the measurements
+    /// `offset` from the prior: below it (< 0) asks for more of the wrong way, above for less.
+    fn mirrored_run(guard: Option<f64>, offset: f64) -> (u64, u64, bool) {
+        let npm = synthetic();
+        let s = EkfSettings {
+            max_wrong_way: guard,
+            max_curve_dev: None,
+            ..EkfSettings::default()
+        };
+        let mut a = Anpm::new(npm.clone(), s).unwrap();
+        for w in a.npm.fod.weights.iter_mut() {
+            for i in 4..7 {
+                w[i] = -w[i];
+            }
+        }
+        let mut m = npm.init(30.0);
+        let (mut updated, mut wrong_way) = (0, 0);
+        for cycle in 0..5 {
+            for k in 0..=70 {
+                a.npm().step(&mut m, 30.0 + k as f64);
+            }
+            for k in 1..=100 {
+                let t = 100.0 - 0.4 * k as f64 - cycle as f64;
+                let y = a.predict(&m, t) + offset;
+                let (_, r) = a.step(&mut m, t, y);
+                match r.status {
+                    EkfStatus::Updated => updated += 1,
+                    EkfStatus::Rejected(RejectReason::WrongWay) => wrong_way += 1,
+                    _ => {}
+                }
+            }
+        }
+        (updated, wrong_way, a.diverged())
+    }
+
+    #[test]
+    fn no_update_turns_a_branch_further_against_the_wire() {
+        // More of the wrong way: rejected with the guard (a designed limit: hundreds of
+        // rejections in a row do not count as divergence); accepted without.
+        let (updated, wrong, diverged) = mirrored_run(Some(0.0), -1e-3);
+        assert!(
+            wrong > 100 && updated < wrong / 10 && !diverged,
+            "{updated} {wrong}"
+        );
+        let (updated, wrong, _) = mirrored_run(None, -1e-3);
+        assert!(updated > 100 && wrong == 0, "{updated} {wrong}");
+        // Back toward the wire's direction: accepted.
+        let (updated, wrong, _) = mirrored_run(Some(0.0), 1e-3);
+        assert!(updated > 100 && wrong < updated / 10, "{updated} {wrong}");
     }
 
     #[test]
