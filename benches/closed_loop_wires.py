@@ -1,67 +1,131 @@
-"""Closed-loop figures on the four simulated wires: identify each (the thesis protocol, 13
-levels per family, seed 1), run every closed-loop experiment with the ANPMPC, the PID and the
-oracle floor, and print the RMS against `strain_true` from the logs (as the demo's report).
+"""Closed-loop figures on simulated wires: identify each (the thesis protocol, 13 levels per
+family, over the wire's current range, seed 1), run every closed-loop experiment with the
+ANPMPC, the PID and the oracle floor, and print the RMS against `strain_true` from the logs
+(as the demo's report).
 
-    python benches/closed_loop_wires.py [--out DIR] [--wires flexinol_90c,flexinol_90c_thin]
-        [--settings '{"convection_gain": 0.005}']
+    python benches/closed_loop_wires.py [--out DIR] [--wires flexinol_90c,my-wire.toml]
+        [--random N [--first K]] [--settings '{"convection_gain": 0.005}'] [--jobs J]
 
-The numbers in docs/mpc.md ("Closed loop on the simulated wires") come from this script.
+`--wires` takes presets and plant files (docs/plant.md); `--random N` adds N wires drawn
+from `random_wire(K)`, K = first .. first + N - 1: wires that are not in this repository,
+for the pipeline as a user with another wire runs it. The numbers in docs/mpc.md ("Closed
+loop on the simulated wires", "Wires not in this repository") come from this script.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
-from smactl import experiments, identify
-from smactl.daq.sim import PlantConfig, SimBackend
+import numpy as np
+
+from smactl import _core, experiments, identify
+from smactl.daq.sim import PlantConfig, SimBackend, load_plant
 from smactl.report import metrics_for_run
 from smactl.runlog import RunData
 
-RANGES = {"flexinol_90c_thin": (0.1, 0.3)}
 CONTROLLERS = (*experiments.CONTROLLERS, experiments.ORACLE)
+PRESETS = "flexinol_90c,flexinol_90c_plus10k,flexinol_90c_thermal10,flexinol_90c_thin"
+#: Morgan's exponent for a thin horizontal cylinder (the plant's convection law).
+MORGAN_N = 0.148
+
+
+def random_wire(k: int) -> PlantConfig:
+    """Wire `k` of a family around `flexinol_90c`: diameter 0.1-0.38 mm (log-uniform), length
+    5-20 cm; convection scaled with the diameter as the plant's law says (70 % of the wires,
+    the others keep 0.254 mm's coefficient) and then x0.8-1.25; transformation temperatures
+    shifted -20..+15 K with each window 0.7-1.3 x as wide; latent heat 0-30 J/g; the
+    Clausius-Clapeyron slope x0.7-1.3; transformation strain 3-5 %; the spring's rate x0.5-2
+    and pre-tension x0.8-1.2 of the cross-section's share; camera noise x0.5-2."""
+    r = np.random.default_rng(1000 + k)
+    ref = _core.Plant.preset_params("flexinol_90c")
+    d = float(np.exp(r.uniform(np.log(0.1e-3), np.log(0.38e-3))))
+    dr = d / ref["diameter_m"]
+    p = {"diameter_m": d, "length_m": float(r.uniform(0.05, 0.2))}
+    h = ref["h_ref_w_per_m2_k"] * (dr ** (3 * MORGAN_N - 1) if r.uniform() < 0.7 else 1.0)
+    p["h_ref_w_per_m2_k"] = h * float(r.uniform(0.8, 1.25))
+    shift, wa, wm = float(r.uniform(-20, 15)), float(r.uniform(0.7, 1.3)), r.uniform(0.7, 1.3)
+    p["as_c"], p["mf_c"] = ref["as_c"] + shift, ref["mf_c"] + shift
+    p["af_c"] = p["as_c"] + wa * (ref["af_c"] - ref["as_c"])
+    p["ms_c"] = p["mf_c"] + float(wm) * (ref["ms_c"] - ref["mf_c"])
+    p["latent_heat_j_per_kg"] = float(r.uniform(0, 30e3))
+    p["cc_slope_pa_per_k"] = ref["cc_slope_pa_per_k"] * float(r.uniform(0.7, 1.3))
+    p["eps_l"] = float(r.uniform(0.03, 0.05))
+    p["spring_k_n_per_m"] = ref["spring_k_n_per_m"] * dr * dr * float(r.uniform(0.5, 2))
+    p["spring_force_n"] = ref["spring_force_n"] * dr * dr * float(r.uniform(0.8, 1.2))
+    p["strain_noise_rms"] = ref["strain_noise_rms"] * float(r.uniform(0.5, 2))
+    p["max_current_a"] = 3.0
+    return PlantConfig(params=p)
+
+
+def run_wire(job: tuple[str, PlantConfig, Path, str | None]) -> list[tuple[str, list[float]]]:
+    """Identifies one wire and runs every closed-loop experiment with each controller."""
+    label, wire, out, settings = job
+    thermal = identify.thermal_for_plant(wire)
+    lo, hi = identify.current_range(thermal)
+    backend = SimBackend({experiments.ACTUATOR: replace(wire, seed=1)})
+    backend.open([experiments.ACTUATOR])
+    try:
+        s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi)
+        model = identify.identify(backend, experiments.ACTUATOR, s, thermal).model
+    finally:
+        backend.close()
+    rows = []
+    for name in experiments.CLOSED_LOOP:
+        rms = []
+        for ctrl in CONTROLLERS:
+            path = out / label / experiments.log_name(name, ctrl)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.unlink(missing_ok=True)
+            patch = settings if ctrl == "anpmpc" else None
+            experiments.run(name, ctrl, model, path, plant=wire, settings_json=patch)
+            rms.append(metrics_for_run(RunData.from_mcap(path))["rms"])
+        rows.append((name, rms))
+    return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", help="folder for the logs (default: a temporary one)")
-    ap.add_argument(
-        "--wires",
-        default="flexinol_90c,flexinol_90c_plus10k,flexinol_90c_thermal10,flexinol_90c_thin",
-    )
+    ap.add_argument("--wires", default=PRESETS, help="presets and plant files, comma-separated")
+    ap.add_argument("--random", type=int, default=0, help="add this many random wires")
+    ap.add_argument("--first", type=int, default=0, help="index of the first random wire")
     ap.add_argument("--settings", help="controller settings patch (JSON) for the ANPMPC runs")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="wires in parallel")
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="smactl-wires-"))
-    print("| wire | experiment | ANPMPC | PID | oracle |\n| --- | --- | --- | --- | --- |")
+    wires = [(w, load_plant(w)) for w in args.wires.split(",") if w]
+    wires += [(f"random-{k}", random_wire(k)) for k in range(args.first, args.first + args.random)]
     t0 = time.perf_counter()
-    for plant in args.wires.split(","):
-        lo, hi = RANGES.get(plant, (0.15, 0.5))
-        backend = SimBackend({experiments.ACTUATOR: PlantConfig(preset=plant, seed=1)})
-        backend.open([experiments.ACTUATOR])
-        try:
-            s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi)
-            th = identify.thermal_for_plant(plant)
-            model = identify.identify(backend, experiments.ACTUATOR, s, th).model
-        finally:
-            backend.close()
-        patch = args.settings
-        if (lo, hi) != (0.15, 0.5):
-            extra = f'"u_min_a": {lo}, "u_max_a": {hi}'
-            patch = "{" + extra + ("," + patch.strip()[1:] if patch else "}")
-        for name in experiments.CLOSED_LOOP:
-            rms = []
-            for ctrl in CONTROLLERS:
-                path = out / plant / experiments.log_name(name, ctrl)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.unlink(missing_ok=True)
-                experiments.run(
-                    name, ctrl, model, path, plant=plant, settings_json=patch, i_range=(lo, hi)
+    print("| wire | current range | experiment | ANPMPC | PID | oracle |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    jobs = [(label, wire, out, args.settings) for label, wire in wires]
+    ahead, ratios = 0, []
+    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
+        for (label, wire), rows in zip(wires, pool.map(run_wire, jobs), strict=True):
+            lo, hi = identify.current_range(identify.thermal_for_plant(wire))
+            for name, (mpc, pid, oracle) in rows:
+                mark = "" if mpc < pid else " **PID ahead**"
+                ahead += mpc < pid
+                ratios.append(math.log(mpc / oracle))
+                print(
+                    f"| {label} | {lo * 1e3:.0f}-{hi * 1e3:.0f} mA | {name} | {mpc:.5f}{mark} "
+                    f"| {pid:.5f} | {oracle:.5f} |"
                 )
-                rms.append(metrics_for_run(RunData.from_mcap(path))["rms"])
-            print(f"| {plant} | {name} | " + " | ".join(f"{v:.5f}" for v in rms) + " |")
-    print(f"\n{time.perf_counter() - t0:.0f} s; logs in {out}")
+    n = len(ratios)
+    print(f"\nANPMPC ahead of the PID in {ahead} of {n} cases; ANPMPC / oracle geometric mean")
+    print(
+        f"{math.exp(sum(ratios) / max(n, 1)):.2f}; {time.perf_counter() - t0:.0f} s; logs in {out}"
+    )
+    for label, wire in wires:
+        if label.startswith("random"):
+            print(f"{label}: {wire.describe()}")
 
 
 if __name__ == "__main__":
