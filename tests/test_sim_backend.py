@@ -220,6 +220,8 @@ def test_a_wire_from_the_command_line_is_a_preset_or_a_file(tmp_path):
         "params": {"diameter_m": 2e-4, "length_m": 0.05},
     }
     assert PlantConfig().info() == {"preset": "flexinol_90c"}
+    assert PlantConfig.of("flexinol_90c_thin") == load_plant("flexinol_90c_thin")
+    assert PlantConfig.of(t) is t
     # The backend builds the plant from the same config.
     b = SimBackend({"w": t})
     b.open(["w"])

@@ -78,7 +78,7 @@ def run_demo(
     """Runs the whole demo into `out_dir` (created; existing logs of the same names are
     replaced) on `plant` (a preset name or a `PlantConfig`, e.g. from `load_plant`) and
     returns where everything went."""
-    wire = PlantConfig(preset=plant) if isinstance(plant, str) else plant
+    wire = PlantConfig.of(plant)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("*--*.mcap"):

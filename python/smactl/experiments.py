@@ -178,13 +178,9 @@ def stage_loads(
     the bias spring's stage, given as the force change they make on `flexinol_90c`'s spring, so
     on another wire the same move changes the force in proportion to its spring's rate (the
     thin wire's spring is scaled with its cross-section: same stress, same disturbance)."""
-    rate = _plant_config(plant).effective_params()["spring_k_n_per_m"]
+    rate = PlantConfig.of(plant).effective_params()["spring_k_n_per_m"]
     ref = _core.Plant.preset_params("flexinol_90c")["spring_k_n_per_m"]
     return tuple((t, dn * rate / ref) for t, dn in load)
-
-
-def _plant_config(plant: str | PlantConfig) -> PlantConfig:
-    return PlantConfig(preset=plant) if isinstance(plant, str) else plant
 
 
 def strain_range(model: _core.Model) -> tuple[float, float]:
@@ -254,7 +250,7 @@ def run(
     if not (exp.open_loop or oracle or controller in CONTROLLERS):
         raise ValueError(f"unknown controller {controller!r}; expected one of {want}")
     hot, cold = strain_range(model)
-    wire = _plant_config(plant)
+    wire = PlantConfig.of(plant)
     backend = SimBackend(
         {ACTUATOR: replace(wire, seed=seed, cooling=exp.cooling, load=stage_loads(exp.load, wire))}
     )

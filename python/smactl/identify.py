@@ -351,7 +351,7 @@ def thermal_for_plant(plant: str | PlantConfig) -> _core.ThermalParams:
     of its diameter and length; `plant` a preset name or a `PlantConfig`). What a datasheet does
     not say (the +10 K batch, the 10 % stronger convection and lower heat capacity of
     `flexinol_90c_thermal10`) stays unknown, as on a real bench."""
-    config = PlantConfig(preset=plant) if isinstance(plant, str) else plant
+    config = PlantConfig.of(plant)
     try:
         p = config.effective_params()
     except DaqError as e:

@@ -80,6 +80,11 @@ class PlantConfig:
             load=tuple((float(t), float(d)) for t, d in m.get("load", ())),
         )
 
+    @classmethod
+    def of(cls, plant: str | PlantConfig) -> PlantConfig:
+        """`plant` itself, or the preset it names."""
+        return cls(preset=plant) if isinstance(plant, str) else plant
+
     def effective_params(self) -> dict[str, float]:
         """The plant's parameters: the preset's with `params` laid over them (validated by
         building the plant; a bad preset or value raises `DaqError` naming it)."""
