@@ -20,13 +20,12 @@ import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from smactl import _core, experiments, identify
-from smactl.daq.sim import PlantConfig, SimBackend, load_plant
+from smactl.daq.sim import PlantConfig, load_plant
 from smactl.report import metrics_for_run
 from smactl.runlog import RunData
 
@@ -64,18 +63,15 @@ def random_wire(k: int) -> PlantConfig:
     return PlantConfig(params=p)
 
 
-def run_wire(job: tuple[str, PlantConfig, Path, str | None]) -> list[tuple[str, list[float]]]:
-    """Identifies one wire and runs every closed-loop experiment with each controller."""
+def run_wire(
+    job: tuple[str, PlantConfig, Path, str | None],
+) -> tuple[tuple[float, float], list[tuple[str, list[float]]]]:
+    """Identifies one wire and runs every closed-loop experiment with each controller; returns
+    the current range it was identified over and the RMS rows."""
     label, wire, out, settings = job
-    thermal = identify.thermal_for_plant(wire)
-    lo, hi = identify.current_range(thermal)
-    backend = SimBackend({experiments.ACTUATOR: replace(wire, seed=1)})
-    backend.open([experiments.ACTUATOR])
-    try:
-        s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi)
-        model = identify.identify(backend, experiments.ACTUATOR, s, thermal).model
-    finally:
-        backend.close()
+    ident = identify.identify_simulated(wire, 1, actuator=experiments.ACTUATOR)
+    model = ident.model
+    s = ident.data.settings
     rows = []
     for name in experiments.CLOSED_LOOP:
         rms = []
@@ -87,7 +83,7 @@ def run_wire(job: tuple[str, PlantConfig, Path, str | None]) -> list[tuple[str, 
             experiments.run(name, ctrl, model, path, plant=wire, settings_json=patch)
             rms.append(metrics_for_run(RunData.from_mcap(path))["rms"])
         rows.append((name, rms))
-    return rows
+    return (s.i_min_a, s.i_max_a), rows
 
 
 def main() -> None:
@@ -108,8 +104,7 @@ def main() -> None:
     jobs = [(label, wire, out, args.settings) for label, wire in wires]
     ahead, ratios = 0, []
     with ProcessPoolExecutor(max(1, args.jobs)) as pool:
-        for (label, wire), rows in zip(wires, pool.map(run_wire, jobs), strict=True):
-            lo, hi = identify.current_range(identify.thermal_for_plant(wire))
+        for (label, _), ((lo, hi), rows) in zip(wires, pool.map(run_wire, jobs), strict=True):
             for name, (mpc, pid, oracle) in rows:
                 mark = "" if mpc < pid else " **PID ahead**"
                 ahead += mpc < pid

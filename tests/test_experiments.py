@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 
 from smactl import experiments, identify
-from smactl.daq.sim import PlantConfig, SimBackend
 from smactl.report import metrics_for_run
 from smactl.runlog import RunData
 
@@ -39,15 +38,8 @@ SETTLED_MAX = 0.001
 
 
 def _identified(plant: str, lo: float, hi: float):
-    backend = SimBackend({experiments.ACTUATOR: PlantConfig(preset=plant, seed=1)})
-    backend.open([experiments.ACTUATOR])
-    try:
-        s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi, levels=7)
-        return identify.identify(
-            backend, experiments.ACTUATOR, s, identify.thermal_for_plant(plant)
-        ).model
-    finally:
-        backend.close()
+    s = identify.IdentifySettings(i_min_a=lo, i_max_a=hi, levels=7)
+    return identify.identify_simulated(plant, 1, s, actuator=experiments.ACTUATOR).model
 
 
 @pytest.fixture(scope="module", params=list(WIRES))

@@ -9,12 +9,12 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from smactl import _core, experiments, identify
-from smactl.daq.sim import PlantConfig, SimBackend
+from smactl.daq.sim import PlantConfig
 from smactl.model import save_model
 from smactl.report import (
     ExperimentRun,
@@ -46,23 +46,10 @@ def _identify(
     """The identification run over the wire's current range (`identify.current_range`),
     logged (the fitted model is attached to its log)."""
     path = out / experiments.log_name("identification", "none")
-    backend = SimBackend({experiments.ACTUATOR: replace(plant, seed=seed)})
-    thermal = identify.thermal_for_plant(plant)
-    lo, hi = identify.current_range(thermal)
     cb = (lambda d, n: progress("identification", d, n)) if progress else None
-    try:
-        backend.open([experiments.ACTUATOR])
-        result = identify.identify(
-            backend,
-            experiments.ACTUATOR,
-            identify.IdentifySettings(i_min_a=lo, i_max_a=hi),
-            thermal,
-            log_path=path,
-            backend_info={"name": "sim", **plant.info("plant"), "seed": seed},
-            progress=cb,
-        )
-    finally:
-        backend.close()
+    result = identify.identify_simulated(
+        plant, seed, actuator=experiments.ACTUATOR, log_path=path, progress=cb
+    )
     return result.model, path
 
 

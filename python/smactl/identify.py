@@ -62,7 +62,7 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -734,6 +734,41 @@ def identify(
             f"error {stats['error']})"
         )
     return Identification(model, data, Path(log_path) if log_path else None, t1 - t0, t2 - t1)
+
+
+def identify_simulated(
+    plant: str | PlantConfig,
+    seed: int,
+    settings: IdentifySettings | None = None,
+    *,
+    actuator: str = "wire",
+    log_path: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Identification:
+    """`identify` on a simulated wire (a preset name or a `PlantConfig`, noise `seed`), told
+    what a datasheet says (`thermal_for_plant`), over the wire's `current_range` unless
+    `settings` are given."""
+    from smactl.daq.sim import SimBackend
+
+    wire = PlantConfig.of(plant)
+    thermal = thermal_for_plant(wire)
+    if settings is None:
+        lo, hi = current_range(thermal)
+        settings = IdentifySettings(i_min_a=lo, i_max_a=hi)
+    backend = SimBackend({actuator: replace(wire, seed=seed)})
+    try:
+        backend.open([actuator])
+        return identify(
+            backend,
+            actuator,
+            settings,
+            thermal,
+            log_path=log_path,
+            backend_info={"name": "sim", **wire.info("plant"), "seed": seed},
+            progress=progress,
+        )
+    finally:
+        backend.close()
 
 
 # ---- reading a log ----------------------------------------------------------------------------
