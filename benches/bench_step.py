@@ -293,7 +293,9 @@ def terminal_target(
     """(T used by the terminal residual, u_ff), as `mpc_solve` computes them."""
     t_target = u_ff = math.nan
     if s["init"] != "hold" or s["terminal_weight"] > 0.0:
-        t_target, u_ff = ref.mpc_feedforward(npm, THERMAL, s, mem, p.r, p.sp - p.bias)
+        # One setpoint: a held one, so the hold band applies.
+        y = p.sp - p.bias
+        t_target, u_ff = ref.mpc_feedforward(npm, THERMAL, s, mem, p.r, p.t, y, s["hold_band"])
     return (t_target if math.isfinite(t_target) else p.t), u_ff
 
 

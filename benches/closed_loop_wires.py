@@ -4,12 +4,16 @@ ANPMPC, the PID and the oracle floor, and print the RMS against `strain_true` fr
 (as the demo's report).
 
     python benches/closed_loop_wires.py [--out DIR] [--wires flexinol_90c,my-wire.toml]
-        [--random N [--first K]] [--settings '{"convection_gain": 0.005}'] [--jobs J]
+        [--random N [--first K]] [--settings '{"convection_gain": 0.005}'] [--seeds 1,2,3]
+        [--jobs J]
 
 `--wires` takes presets and plant files (docs/plant.md); `--random N` adds N wires drawn
 from `random_wire(K)`, K = first .. first + N - 1: wires that are not in this repository,
-for the pipeline as a user with another wire runs it. The numbers in docs/mpc.md ("Closed
-loop on the simulated wires", "Wires not in this repository") come from this script.
+for the pipeline as a user with another wire runs it. `--seeds` runs every experiment with
+each plant seed (its noise and disturbances; the identification keeps seed 1) and prints the
+means. A second table has the steps' current slew, mean settling time and settled RMS. The
+numbers in docs/mpc.md ("Closed loop on the simulated wires", "Wires not in this repository")
+come from this script.
 """
 
 from __future__ import annotations
@@ -63,27 +67,45 @@ def random_wire(k: int) -> PlantConfig:
     return PlantConfig(params=p)
 
 
+#: Step figures of the second table, (metrics key, header, format).
+STEP_FIGURES = (
+    ("slew_a_per_s", "slew A/s", ".2f"),
+    ("settling_time_s_mean", "settling s", ".1f"),
+    ("settled_rms", "settled RMS", ".5f"),
+)
+
+Rows = list[tuple[str, list[float]]]
+
+
 def run_wire(
-    job: tuple[str, PlantConfig, Path, str | None],
-) -> tuple[tuple[float, float], list[tuple[str, list[float]]]]:
-    """Identifies one wire and runs every closed-loop experiment with each controller; returns
-    the current range it was identified over and the RMS rows."""
-    label, wire, out, settings = job
+    job: tuple[str, PlantConfig, Path, str | None, tuple[int, ...]],
+) -> tuple[tuple[float, float], Rows, Rows]:
+    """Identifies one wire and runs every closed-loop experiment with each controller and
+    plant seed; returns the current range it was identified over, the RMS rows and the step
+    figures (ANPMPC then PID per figure), means over the seeds."""
+    label, wire, out, settings, seeds = job
     ident = identify.identify_simulated(wire, 1, actuator=experiments.ACTUATOR)
-    model = ident.model
     s = ident.data.settings
-    rows = []
+    rows, steps = [], []
     for name in experiments.CLOSED_LOOP:
-        rms = []
+        figs = {ctrl: [] for ctrl in CONTROLLERS}
         for ctrl in CONTROLLERS:
-            path = out / label / experiments.log_name(name, ctrl)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.unlink(missing_ok=True)
-            patch = settings if ctrl == "anpmpc" else None
-            experiments.run(name, ctrl, model, path, plant=wire, settings_json=patch)
-            rms.append(metrics_for_run(RunData.from_mcap(path))["rms"])
-        rows.append((name, rms))
-    return (s.i_min_a, s.i_max_a), rows
+            for seed in seeds:
+                path = out / label / f"{seed}" / experiments.log_name(name, ctrl)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.unlink(missing_ok=True)
+                patch = settings if ctrl == "anpmpc" else None
+                experiments.run(
+                    name, ctrl, ident.model, path, plant=wire, seed=seed, settings_json=patch
+                )
+                figs[ctrl].append(metrics_for_run(RunData.from_mcap(path)))
+        rows.append((name, [float(np.mean([f["rms"] for f in figs[c]])) for c in CONTROLLERS]))
+        if name == "steps":
+            steps = [
+                (key, [float(np.nanmean([f[key] for f in figs[c]])) for c in CONTROLLERS[:2]])
+                for key, _, _ in STEP_FIGURES
+            ]
+    return (s.i_min_a, s.i_max_a), rows, steps
 
 
 def main() -> None:
@@ -93,18 +115,22 @@ def main() -> None:
     ap.add_argument("--random", type=int, default=0, help="add this many random wires")
     ap.add_argument("--first", type=int, default=0, help="index of the first random wire")
     ap.add_argument("--settings", help="controller settings patch (JSON) for the ANPMPC runs")
+    ap.add_argument("--seeds", default="1", help="plant seeds of the experiments (means shown)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="wires in parallel")
     args = ap.parse_args()
+    seeds = tuple(int(v) for v in args.seeds.split(","))
     out = Path(args.out or tempfile.mkdtemp(prefix="smactl-wires-"))
     wires = [(w, load_plant(w)) for w in args.wires.split(",") if w]
     wires += [(f"random-{k}", random_wire(k)) for k in range(args.first, args.first + args.random)]
     t0 = time.perf_counter()
     print("| wire | current range | experiment | ANPMPC | PID | oracle |")
     print("| --- | --- | --- | --- | --- | --- |")
-    jobs = [(label, wire, out, args.settings) for label, wire in wires]
-    ahead, ratios = 0, []
+    jobs = [(label, wire, out, args.settings, seeds) for label, wire in wires]
+    ahead, ratios, step_rows = 0, [], []
     with ProcessPoolExecutor(max(1, args.jobs)) as pool:
-        for (label, _), ((lo, hi), rows) in zip(wires, pool.map(run_wire, jobs), strict=True):
+        for (label, _), (span, rows, steps) in zip(wires, pool.map(run_wire, jobs), strict=True):
+            lo, hi = span
+            step_rows.append((label, steps))
             for name, (mpc, pid, oracle) in rows:
                 mark = "" if mpc < pid else " **PID ahead**"
                 ahead += mpc < pid
@@ -118,6 +144,13 @@ def main() -> None:
     print(
         f"{math.exp(sum(ratios) / max(n, 1)):.2f}; {time.perf_counter() - t0:.0f} s; logs in {out}"
     )
+    heads = " | ".join(f"{h} (ANPMPC / PID)" for _, h, _ in STEP_FIGURES)
+    print(f"\n| wire | {heads} |")
+    print("| --- |" + " --- |" * len(STEP_FIGURES))
+    for label, steps in step_rows:
+        pairs = zip(steps, STEP_FIGURES, strict=True)
+        cells = [f"{a:{fmt}} / {b:{fmt}}" for (_, (a, b)), (_, _, fmt) in pairs]
+        print(f"| {label} | " + " | ".join(cells) + " |")
     for label, wire in wires:
         if label.startswith("random"):
             print(f"{label}: {wire.describe()}")

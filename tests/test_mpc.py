@@ -70,6 +70,7 @@ settings_st = st.fixed_dictionaries(
         "init": st.sampled_from(["hold", "feedforward", "best"]),
         "terminal_weight": st.sampled_from([0.0, 0.05, 0.2, 1.0]),
         "monotone": st.booleans(),
+        "hold_band": st.sampled_from([0.0, 2e-4, 3e-3]),
         "units": st.sampled_from([(1.0, 1.0), (1e-3, 0.35)]),
         "lambda": st.floats(0.0, 0.2),
         "mu0": st.floats(1e-3, 100.0),
@@ -127,14 +128,34 @@ def test_residuals_and_jacobian_match_reference(s, hist, t, u_prev, sp, bias, u,
     assert close(c, float(e_ref @ e_ref), rel=1e-9)
 
 
-@given(hist=history_st, y=st.floats(-0.01, 0.05), r=st.floats(1.0, 3.0))
-def test_feedforward_matches_reference(hist, y, r):
-    mpc = model()
+@given(
+    hist=history_st,
+    y=st.floats(-0.01, 0.05),
+    r=st.floats(1.0, 3.0),
+    band=st.sampled_from([0.0, 2e-4, 3e-3]),
+)
+def test_feedforward_matches_reference(hist, y, r, band):
+    mpc = model(hold_band=band)
     mem = set_history(mpc, hist)
-    t_star, u_ff = mpc.feedforward(y, r)
-    t_ref, u_ref = ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, y)
+    t = hist[-1]
+    t_star, u_ff = mpc.feedforward(t, y, r)
+    t_ref, u_ref = ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, t, y, band)
+    # A moving preview ends at the same target, and the hold band does not apply to it.
+    moving = mpc.feedforward(t, [y - 1e-3, y], r)
+    assert moving == ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, t, y, 0.0)
     assert close(t_star, t_ref, rel=1e-9) and close(u_ff, u_ref, rel=1e-9)
     assert 0.15 <= u_ff <= 0.5
+    # The wire's way: heating when the target asks for less strain (this wire contracts when
+    # heated), never past the present temperature the other way; the present one in the band.
+    miss = NPM.step(mem.copy(), t)[0] - y
+    cold, hot = (ref._steady_state(THERMAL, u, r) for u in (0.15, 0.5))
+    here = min(max(t, cold), hot)
+    if abs(miss) <= band:
+        assert t_star == t
+    elif miss > 0.0:
+        assert here <= t_star <= hot
+    else:
+        assert cold <= t_star <= here
 
 
 def diverged_on_a_tie(a: list[dict[str, object]], b: list[dict[str, object]]) -> bool:
@@ -188,15 +209,18 @@ def test_solve_matches_reference_on_random_cases(preset):
     t=st.floats(25.0, 135.0),
     u_prev=st.floats(0.0, 0.6),
     sp=st.floats(-0.005, 0.045),
+    ramp=st.sampled_from([0.0, 1e-4]),
     bias=st.floats(-0.005, 0.005),
     latent=st.booleans(),
 )
-def test_solve_matches_reference_for_random_settings(s, hist, t, u_prev, sp, bias, latent):
+def test_solve_matches_reference_for_random_settings(s, hist, t, u_prev, sp, ramp, bias, latent):
     settings = expand(s)
     mpc = model(latent=latent, **settings)
     mem = set_history(mpc, hist)
-    a = mpc.solve(t, u_prev, 2.0, sp, bias, trace=True)
-    b = ref.mpc_solve(NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, [sp], bias)
+    # A held setpoint (the hold band applies) or a moving preview (it does not).
+    sps = [sp + ramp * j for j in range(int(settings["n2"]) + 1)]  # type: ignore[call-overload]
+    a = mpc.solve(t, u_prev, 2.0, sps, bias, trace=True)
+    b = ref.mpc_solve(NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, sps, bias)
     assert 0.15 <= a["u"] <= 0.5 and all(0.15 <= v <= 0.5 for v in a["u_vec"])
     if not diverged_on_a_tie(a["trace"], b["trace"]):
         assert abs(a["u"] - b["u"]) <= 1e-6, (a, b)

@@ -228,7 +228,12 @@ class Mpc:
         trace: bool = False,
     ) -> dict[str, object]: ...
     def feedforward(
-        self, y_target: float, r: float, memory: str | None = None
+        self,
+        t_est: float,
+        setpoint: float | Sequence[float],
+        r: float,
+        bias: float = 0.0,
+        memory: str | None = None,
     ) -> tuple[float, float]: ...
     def residuals(
         self,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -1186,38 +1186,69 @@ def mpc_residuals(
 
 
 def mpc_feedforward(
-    npm: _Npm, th: Thermal, s: dict[str, Any], mem: _Mem, r: float, y_target: float
+    npm: _Npm,
+    th: Thermal,
+    s: dict[str, Any],
+    mem: _Mem,
+    r: float,
+    t: float,
+    y_target: float,
+    hold_band: float = 0.0,
 ) -> tuple[float, float]:
-    """T* where the NPM stepped straight from `mem` outputs y_target (Illinois), and u_ff."""
+    """T* nearest `t` where the NPM stepped straight from `mem` outputs y_target, on the side
+    the wire has to go, or `t` inside `hold_band`; and u_ff (core: `Mpc::feedforward`)."""
 
-    def out(t: float) -> float:
-        return npm.step(mem.copy(), t)[0] - y_target
+    def out(temp: float) -> float:
+        return npm.step(mem.copy(), temp)[0] - y_target
 
-    a = _steady_state(th, max(s["u_min"], 0.0), r)
-    b = _steady_state(th, s["u_max"], r)
-    fa, fb = out(a), out(b)
-    if not (math.isfinite(fa) and math.isfinite(fb) and math.isfinite(y_target)):
+    f_here = out(t)
+    if not (math.isfinite(f_here) and math.isfinite(t)):
         return math.nan, math.nan
-    if fa == 0.0:
-        t_star = a
-    elif fb == 0.0:
-        t_star = b
-    elif (fa > 0.0) == (fb > 0.0):
-        t_star = a if abs(fa) <= abs(fb) else b
+    if abs(f_here) <= hold_band:
+        t_star = t
     else:
-        for _ in range(60):
-            c = b - fb * (b - a) / (fb - fa)
-            fc = out(c)
-            if (fc > 0.0) != (fb > 0.0):
-                a, fa = b, fb
-            else:
-                fa *= 0.5
-            b, fb = c, fc
-            if abs(fc) <= 1e-9 or abs(b - a) <= 1e-4:
-                break
-        t_star = b
+        cold = _steady_state(th, max(s["u_min"], 0.0), r)
+        hot = _steady_state(th, s["u_max"], r)
+        here = min(max(t, min(cold, hot)), max(cold, hot))
+        heat = f_here * npm.major_direction() < 0.0
+        found = _invert(out, here, hot if heat else cold)
+        if found is None:
+            return math.nan, math.nan
+        t_star = found
     u_ff = min(max(_steady_current(th, t_star, r), s["u_min"]), s["u_max"])
     return t_star, u_ff
+
+
+def _invert(out: Callable[[float], float], start: float, stop: float) -> float | None:
+    """Root of `out` nearest `start` toward `stop`: a scan of 24 segments, then Illinois;
+    `stop` without a sign change (core: `Mpc::invert`)."""
+    a, fa = start, out(start)
+    for i in range(1, 25):
+        if not math.isfinite(fa):
+            return None
+        if fa == 0.0:
+            return a
+        b = stop if i == 24 else start + (stop - start) * (i / 24)
+        fb = out(b)
+        if math.isfinite(fb) and (fb > 0.0) != (fa > 0.0):
+            return _refine(out, a, fa, b, fb)
+        a, fa = b, fb
+    return stop if math.isfinite(fa) else None
+
+
+def _refine(out: Callable[[float], float], a: float, fa: float, b: float, fb: float) -> float:
+    """Illinois regula falsi on a bracket whose ends differ in sign (core: `Mpc::refine`)."""
+    for _ in range(60):
+        c = b - fb * (b - a) / (fb - fa)
+        fc = out(c)
+        if (fc > 0.0) != (fb > 0.0):
+            a, fa = b, fb
+        else:
+            fa *= 0.5
+        b, fb = c, fc
+        if abs(fc) <= 1e-9 or abs(b - a) <= 1e-4:
+            break
+    return b
 
 
 def _fault(s: dict[str, Any], status: str) -> dict[str, Any]:
@@ -1246,7 +1277,9 @@ def mpc_solve(
     t_target = u_ff = math.nan
     if s["init"] != "hold" or s["terminal_weight"] > 0.0:
         y_target = setpoints[min(s["n2"], len(setpoints) - 1)] - bias
-        t_target, u_ff = mpc_feedforward(npm, th, s, mem, r, y_target)
+        held = all(v == setpoints[0] for v in used)
+        band = s["hold_band"] if held else 0.0
+        t_target, u_ff = mpc_feedforward(npm, th, s, mem, r, t, y_target, band)
     t_term = t_target if math.isfinite(t_target) else t
 
     def evaluate(u: Array) -> tuple[float, Array, Array]:

@@ -35,10 +35,12 @@
 //! the current. The feedforward inverts the model's steady state on the active branch: the
 //! temperature `T*` at which the NPM, stepped from the current memory straight to `T*` (which
 //! is what any monotone path to `T*` gives, the model being rate independent), outputs
-//! `yd(k+N2) - bias`; then the current `u_ff` that holds the wire at `T*` (thermal steady
-//! state). `init = feedforward` starts LM from `u_ff`; a `terminal_weight > 0` adds the residual
-//! `terminal_weight (T* - T(k+N2))` (per kelvin, in the normalised cost), whose gradient never
-//! vanishes, so the wire heats or cools at full rate across the dead band.
+//! `yd(k+N2) - bias`, the nearest such temperature on the side the wire has to go; then the
+//! current `u_ff` that holds the wire at `T*` (thermal steady state). A held setpoint the
+//! model already meets within `hold_band` keeps `T* = T(k)`. `init = feedforward` starts LM
+//! from `u_ff`; a `terminal_weight > 0` adds the residual `terminal_weight (T* - T(k+N2))` (per
+//! kelvin, in the normalised cost), whose gradient never vanishes, so the wire heats or cools
+//! at full rate across the dead band.
 //!
 //! # Constraints
 //!
@@ -81,6 +83,9 @@ type UMat = SMatrix<f64, NU_MAX, NU_MAX>;
 
 /// Largest number of function evaluations of the feedforward's root search.
 const INVERT_MAX_ITER: usize = 60;
+
+/// Segments of the feedforward's scan for the nearest root (see `Mpc::invert`).
+const INVERT_SCAN: usize = 24;
 
 /// The root search stops when its bracket is narrower than this, C, or when the output is
 /// within `INVERT_TOL_Y` of the target (strain): far below what the feedforward needs.
@@ -166,6 +171,15 @@ pub struct MpcSettings {
     /// behaviour before the setting existed, so old logs replay).
     #[serde(default)]
     pub monotone: bool,
+    /// Hold band, strain (0: none, the thesis). When the model's output at the present
+    /// temperature is already within this of the target `yd(k+N2) - bias`, the terminal
+    /// target is the present temperature (`T* = T(k)`, `u_ff` its steady current) instead of
+    /// the feedforward's inverse. Inside a minor loop the branches are flat for the width of
+    /// the dead band, so the inverse of a target a few 1e-5 away flips 10-20 K from one side
+    /// to the other as the sensor noise moves the bias, and a held setpoint became a limit
+    /// cycle with the current at its bounds. Missing in JSON: 0 (old logs replay).
+    #[serde(default)]
+    pub hold_band: f64,
 }
 
 impl MpcSettings {
@@ -193,6 +207,7 @@ impl MpcSettings {
             init: InitialGuess::Hold,
             terminal_weight: 0.0,
             monotone: false,
+            hold_band: 0.0,
         }
     }
 
@@ -216,6 +231,7 @@ impl MpcSettings {
             ("tol", self.tol),
             ("tol_step", self.tol_step),
             ("terminal_weight", self.terminal_weight),
+            ("hold_band", self.hold_band),
         ];
         for (name, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -284,6 +300,7 @@ impl Default for MpcSettings {
             init: InitialGuess::Feedforward,
             terminal_weight: 0.2,
             monotone: true,
+            hold_band: 0.0,
         }
     }
 }
@@ -582,6 +599,13 @@ impl Mpc {
         sp[j.min(sp.len() - 1)]
     }
 
+    /// Whether the setpoint is held over the horizon (the same value up to `y_d(k+N2)`): only
+    /// then does the hold band apply, since a moving reference reverses on purpose.
+    #[inline]
+    fn held(sp: &[f64], n2: usize) -> bool {
+        sp[..sp.len().min(n2 + 1)].iter().all(|v| *v == sp[0])
+    }
+
     /// Runs the prediction for control vector `u` and feeds each residual and its Jacobian row
     /// to `sink`. Forward-mode chain rule: `dT(k+j+1)/dU = a dT(k+j)/dU + b e_i` with
     /// `(a, b)` from [`ThermalParams::step_partials`], `dy/dU = (dy/dT) dT/dU`.
@@ -756,64 +780,109 @@ impl Mpc {
         n
     }
 
-    /// The feedforward `(T*, u_ff)`: the temperature at which the NPM, stepped from `memory`
-    /// straight to it, outputs `y_target`, searched over the steady states reachable within
-    /// the current bounds (Illinois regula falsi, at most 60 evaluations, to 1e-4 C or 1e-9
-    /// strain);
-    /// if `y_target` is out of reach, the end whose output is nearer. Then the steady current
-    /// holding the wire at `T*`, clipped to the bounds. `(NaN, NaN)` if the model is not
-    /// finite at the ends.
-    pub fn feedforward(
-        &self,
-        npm: &Npm,
-        th: &ThermalParams,
-        memory: &Memory,
-        r: f64,
-        y_target: f64,
-    ) -> (f64, f64) {
+    /// The feedforward `(T*, u_ff)` of `x`, from its present temperature `t`: the temperature
+    /// nearest `t` at which the NPM, stepped from `x.memory` straight to it, outputs the
+    /// target `y_target = yd(k+N2) - bias`, on the side of `t` the wire has to go
+    /// ([`Npm::major_direction`]: heating when the target asks for the strain heating gives),
+    /// within the steady states reachable inside the current bounds (`Self::invert`: a scan,
+    /// then Illinois regula falsi to 1e-4 C or 1e-9 strain); if `y_target` is out of reach
+    /// there, the end of the reachable range on that side. Then the steady current holding
+    /// the wire at `T*`, clipped to the bounds. When the setpoint is held over the horizon and
+    /// the output at `t` is already within [`MpcSettings::hold_band`] of `y_target`,
+    /// `T* = t`. `(NaN, NaN)` if there is no setpoint, `t` is not finite or the model is not
+    /// finite where it is evaluated.
+    ///
+    /// One side only, because the other can hold a root no wire has: wiping out a minor loop
+    /// jumps the NPM's output back to the outer branch (up to ~1.5e-3 strain), so a few kelvin
+    /// of cooling can "give" less strain, and the feedforward aimed the wire away from its
+    /// target (a step on `flexinol_90c_thermal10` held 1.3e-3 off for 15 s).
+    pub fn feedforward(&self, npm: &Npm, th: &ThermalParams, x: &MpcInput<'_>) -> (f64, f64) {
         let s = &self.settings;
-        let out = |t: f64| {
-            let mut m = *memory;
-            npm.step(&mut m, t) - y_target
-        };
-        let mut a = th.steady_state(s.u_min.max(0.0), r);
-        let mut b = th.steady_state(s.u_max, r);
-        let mut fa = out(a);
-        let mut fb = out(b);
-        if !(fa.is_finite() && fb.is_finite() && y_target.is_finite()) {
+        if x.setpoints.is_empty() {
             return (f64::NAN, f64::NAN);
         }
-        let t_star = if fa == 0.0 {
-            a
-        } else if fb == 0.0 {
-            b
-        } else if (fa > 0.0) == (fb > 0.0) {
-            if fa.abs() <= fb.abs() {
-                a
-            } else {
-                b
-            }
+        let (t, r) = (x.t, x.r);
+        let y_target = Self::setpoint(x.setpoints, s.n2) - x.bias;
+        let hold_band = if Self::held(x.setpoints, s.n2) {
+            s.hold_band
         } else {
-            for _ in 0..INVERT_MAX_ITER {
-                let c = b - fb * (b - a) / (fb - fa);
-                let fc = out(c);
-                if (fc > 0.0) != (fb > 0.0) {
-                    a = b;
-                    fa = fb;
-                } else {
-                    // Illinois: halve the stale end's value so the bracket shrinks from both sides.
-                    fa *= 0.5;
-                }
-                b = c;
-                fb = fc;
-                if fc.abs() <= INVERT_TOL_Y || (b - a).abs() <= INVERT_TOL_C {
-                    break;
-                }
+            0.0
+        };
+        let out = |temp: f64| {
+            let mut m = *x.memory;
+            npm.step(&mut m, temp) - y_target
+        };
+        let f_here = out(t);
+        if !(f_here.is_finite() && t.is_finite()) {
+            return (f64::NAN, f64::NAN);
+        }
+        let t_star = if f_here.abs() <= hold_band {
+            t
+        } else {
+            let cold = th.steady_state(s.u_min.max(0.0), r);
+            let hot = th.steady_state(s.u_max, r);
+            let here = t.clamp(cold.min(hot), hot.max(cold));
+            let heat = f_here * npm.major_direction() < 0.0;
+            match Self::invert(&out, here, if heat { hot } else { cold }) {
+                Some(v) => v,
+                None => return (f64::NAN, f64::NAN),
             }
-            b
         };
         let u_ff = th.steady_current(t_star, r).clamp(s.u_min, s.u_max);
         (t_star, u_ff)
+    }
+
+    /// The root of `out` nearest `from` on the way to `to`: the first sign change on a scan of
+    /// [`INVERT_SCAN`] equal segments, refined by Illinois regula falsi; without one, `to` (a
+    /// wire goes on moving the way it has to until the bounds stop it: a target out of the
+    /// model's reach, as an output correction makes it when the model is off, asks for the
+    /// bound). `None` if a value is not finite. A scan, not a bracket of the ends: an
+    /// identified model is not monotone beyond the range it was identified over (a random
+    /// wire's FOD curves fell to -0.007 strain 3 K below it), so the ends of the reachable
+    /// range can have the same sign around a root.
+    fn invert(out: &impl Fn(f64) -> f64, from: f64, to: f64) -> Option<f64> {
+        let mut a = from;
+        let mut fa = out(a);
+        for i in 1..=INVERT_SCAN {
+            if !fa.is_finite() {
+                return None;
+            }
+            if fa == 0.0 {
+                return Some(a);
+            }
+            let b = if i == INVERT_SCAN {
+                to
+            } else {
+                from + (to - from) * (i as f64 / INVERT_SCAN as f64)
+            };
+            let fb = out(b);
+            if fb.is_finite() && (fb > 0.0) != (fa > 0.0) {
+                return Some(Self::refine(out, a, fa, b, fb));
+            }
+            (a, fa) = (b, fb);
+        }
+        fa.is_finite().then_some(to)
+    }
+
+    /// Illinois regula falsi on a bracket `[a, b]` whose values `fa`, `fb` differ in sign.
+    fn refine(out: &impl Fn(f64) -> f64, mut a: f64, mut fa: f64, mut b: f64, mut fb: f64) -> f64 {
+        for _ in 0..INVERT_MAX_ITER {
+            let c = b - fb * (b - a) / (fb - fa);
+            let fc = out(c);
+            if (fc > 0.0) != (fb > 0.0) {
+                a = b;
+                fa = fb;
+            } else {
+                // Illinois: halve the stale end's value so the bracket shrinks from both sides.
+                fa *= 0.5;
+            }
+            b = c;
+            fb = fc;
+            if fc.abs() <= INVERT_TOL_Y || (b - a).abs() <= INVERT_TOL_C {
+                break;
+            }
+        }
+        b
     }
 
     fn fault(&self, status: MpcStatus) -> MpcSolution {
@@ -871,8 +940,7 @@ impl Mpc {
         let dir = self.direction(npm);
         let need_ff = s.init != InitialGuess::Hold || s.terminal_weight > 0.0;
         let (t_target, u_ff) = if need_ff {
-            let y_target = Self::setpoint(x.setpoints, s.n2) - x.bias;
-            self.feedforward(npm, th, x.memory, x.r, y_target)
+            self.feedforward(npm, th, x)
         } else {
             (f64::NAN, f64::NAN)
         };
@@ -1749,6 +1817,19 @@ mod tests {
         assert!(e.to_string().contains("damping"), "{e}");
     }
 
+    /// [`Mpc::feedforward`] at temperature `t` for the held target `y` (no bias).
+    fn ff(mpc: &Mpc, npm: &Npm, th: &ThermalParams, mem: &Memory, t: f64, y: f64) -> (f64, f64) {
+        let x = MpcInput {
+            t,
+            memory: mem,
+            u_prev: 0.3,
+            r: 2.0,
+            bias: 0.0,
+            setpoints: &[y],
+        };
+        mpc.feedforward(npm, th, &x)
+    }
+
     #[test]
     fn feedforward_inverts_the_active_branch() {
         let npm = synthetic();
@@ -1757,7 +1838,7 @@ mod tests {
         // Heating from cold: the target is on the major ascending curve.
         let mut mem = npm.init(31.0);
         npm.step(&mut mem, 40.0);
-        let (t, u) = mpc.feedforward(&npm, &th, &mem, 2.0, 0.02);
+        let (t, u) = ff(&mpc, &npm, &th, &mem, 40.0, 0.02);
         let mut m = mem;
         assert!((npm.step(&mut m, t) - 0.02).abs() <= 1e-8, "T* = {t}");
         assert!((th.steady_state(u, 2.0) - t).abs() < 1e-6);
@@ -1765,13 +1846,98 @@ mod tests {
         // far colder than the heating branch would say (the hysteresis gap).
         let mut hot = npm.init(31.0);
         npm.step(&mut hot, 120.0);
-        let (tc, _) = mpc.feedforward(&npm, &th, &hot, 2.0, 0.02);
+        let (tc, _) = ff(&mpc, &npm, &th, &hot, 120.0, 0.02);
         assert!(tc < t - 10.0, "cooling inverse {tc} vs heating {t}");
         let mut m = hot;
         assert!((npm.step(&mut m, tc) - 0.02).abs() <= 1e-8);
         // Out of reach: the nearer end of the reachable range.
-        let (tl, ul) = mpc.feedforward(&npm, &th, &mem, 2.0, -1.0);
+        let (tl, ul) = ff(&mpc, &npm, &th, &mem, 40.0, -1.0);
         assert!((tl - th.steady_state(0.5, 2.0)).abs() < 1e-9 && ul == 0.5);
+    }
+
+    #[test]
+    fn the_inverse_is_the_nearest_root_on_the_way() {
+        // Two roots (40 and 60) and both ends positive: a bracket of the ends sees none.
+        let two = |t: f64| (t - 40.0) * (t - 60.0);
+        let up = Mpc::invert(&two, 30.0, 100.0).unwrap();
+        let down = Mpc::invert(&two, 100.0, 30.0).unwrap();
+        assert!(
+            (up - 40.0).abs() < 1e-3 && (down - 60.0).abs() < 1e-3,
+            "{up} {down}"
+        );
+        // No root on the way: the far end, even where the model's output turns back.
+        let none = |t: f64| (t - 52.0).powi(2) + 1.0;
+        assert_eq!(Mpc::invert(&none, 30.0, 100.0), Some(100.0));
+        assert_eq!(Mpc::invert(&none, 30.0, 30.0), Some(30.0));
+        assert_eq!(Mpc::invert(&|_| f64::NAN, 30.0, 100.0), None);
+    }
+
+    #[test]
+    fn the_feedforward_goes_the_way_the_wire_has_to() {
+        // Hot on the major loop, then cooled into the dead band: asking for slightly less
+        // strain must heat (the wire cannot lose strain by cooling), even where the model's
+        // output one way or the other is flat.
+        let npm = synthetic();
+        let th = ThermalParams::thesis();
+        let mpc = Mpc::new(MpcSettings::default()).unwrap();
+        let mut mem = npm.init(31.0);
+        npm.step(&mut mem, 75.0);
+        let y_here = npm.step(&mut mem, 70.0);
+        let (heat, _) = ff(&mpc, &npm, &th, &mem, 70.0, y_here - 1e-3);
+        let (cool, _) = ff(&mpc, &npm, &th, &mem, 70.0, y_here + 1e-3);
+        assert!(heat > 70.0 && cool < 70.0, "heat {heat} cool {cool}");
+    }
+
+    #[test]
+    fn a_target_within_the_hold_band_holds_the_present_temperature() {
+        let npm = synthetic();
+        let th = ThermalParams::thesis();
+        let mpc = Mpc::new(MpcSettings::default()).unwrap();
+        let mut mem = npm.init(31.0);
+        let y = npm.step(&mut mem, 70.0);
+        let band = MpcSettings {
+            hold_band: 2e-4,
+            ..MpcSettings::default()
+        };
+        let mpc_band = Mpc::new(band).unwrap();
+        let (t, u) = ff(&mpc_band, &npm, &th, &mem, 70.0, y + 1e-4);
+        assert_eq!(t, 70.0);
+        assert_eq!(u, th.steady_current(70.0, 2.0).clamp(0.15, 0.5));
+        let (t0, _) = ff(&mpc, &npm, &th, &mem, 70.0, y + 1e-4);
+        assert!(t0 < 70.0, "{t0}");
+    }
+
+    #[test]
+    fn the_hold_band_applies_to_a_held_setpoint_only() {
+        let npm = synthetic();
+        let th = ThermalParams::thesis();
+        let s = MpcSettings {
+            hold_band: 2e-4,
+            ..MpcSettings::default()
+        };
+        let mpc = Mpc::new(s).unwrap();
+        let mut mem = npm.init(31.0);
+        let y = npm.step(&mut mem, 70.0);
+        let held = [y + 1e-4];
+        let mut moving = [y + 1e-4; 8];
+        moving[0] = y;
+        for (sp, is_held) in [(&held[..], true), (&moving[..], false)] {
+            let x = MpcInput {
+                t: 70.0,
+                memory: &mem,
+                u_prev: 0.3,
+                r: 2.0,
+                bias: 0.0,
+                setpoints: sp,
+            };
+            let sol = mpc.solve(&npm, &th, &x);
+            assert_eq!(
+                sol.t_target == 70.0,
+                is_held,
+                "{sp:?}: T* = {}",
+                sol.t_target
+            );
+        }
     }
 
     fn settings_strategy() -> impl Strategy<Value = MpcSettings> {
@@ -1822,6 +1988,7 @@ mod tests {
                         terminal_weight: tw,
                         // Both ways, without another strategy in the tuple.
                         monotone: tw > 0.5,
+                        hold_band: if tw > 0.5 { 1e-4 } else { 0.0 },
                     }
                 },
             )

@@ -310,12 +310,31 @@ impl PyMpc {
         Ok(d)
     }
 
-    /// The feedforward `(T*, u_ff)` for model output `y_target` (setpoint minus bias).
-    #[pyo3(signature = (y_target, r, memory=None))]
-    fn feedforward(&self, y_target: f64, r: f64, memory: Option<&str>) -> PyResult<(f64, f64)> {
+    /// The feedforward `(T*, u_ff)` the solve from temperature `t_est` with this `setpoint`
+    /// (a float or a sequence, as in `solve`) and `bias` starts from: the temperature at
+    /// which the model outputs `yd(k+N2) - bias`, on the side the wire has to go, or `t_est`
+    /// for a held setpoint within the hold band; and the current holding it.
+    #[pyo3(signature = (t_est, setpoint, r, bias=0.0, memory=None))]
+    fn feedforward(
+        &self,
+        t_est: f64,
+        setpoint: &Bound<'_, PyAny>,
+        r: f64,
+        bias: f64,
+        memory: Option<&str>,
+    ) -> PyResult<(f64, f64)> {
         let npm = self.npm()?;
         let mem = self.memory_for(memory)?;
-        Ok(self.mpc.feedforward(npm, &self.thermal, &mem, r, y_target))
+        let sp = setpoints(setpoint)?;
+        let x = MpcInput {
+            t: t_est,
+            memory: &mem,
+            u_prev: self.mpc.settings().u_min,
+            r,
+            bias,
+            setpoints: &sp,
+        };
+        Ok(self.mpc.feedforward(npm, &self.thermal, &x))
     }
 
     /// Residuals `e` and Jacobian rows `de/dU` (nu columns) at control vector `u`.
