@@ -2144,6 +2144,40 @@ mod tests {
         }
 
         #[test]
+        fn the_feedforward_goes_the_wires_way_or_holds_in_the_band(
+            hist in proptest::collection::vec(20.0f64..140.0, 1..20),
+            t in 20.0f64..140.0,
+            y in -0.01f64..0.05,
+            band in prop_oneof![Just(0.0), 1e-5f64..3e-3],
+        ) {
+            let npm = synthetic();
+            let th = ThermalParams::thesis();
+            let mem = memory_for(&npm, &hist);
+            let mpc = Mpc::new(MpcSettings { hold_band: band, ..MpcSettings::default() }).unwrap();
+            let x = MpcInput { t, memory: &mem, u_prev: 0.3, r: 2.0, bias: 0.0, setpoints: &[y] };
+            let (t_star, u_ff) = mpc.feedforward(&npm, &th, &x);
+            let mut m = mem;
+            let miss = npm.step(&mut m, t) - y;
+            let (cold, hot) = (th.steady_state(0.15, 2.0), th.steady_state(0.5, 2.0));
+            let here = t.clamp(cold, hot);
+            prop_assert!((0.15..=0.5).contains(&u_ff), "u_ff {}", u_ff);
+            if miss.abs() <= band {
+                prop_assert_eq!(t_star, t);
+            } else if miss > 0.0 {
+                // Too much strain: this wire loses it by heating, never by cooling.
+                prop_assert!(here <= t_star && t_star <= hot, "{} {} {}", t, t_star, miss);
+            } else {
+                prop_assert!(cold <= t_star && t_star <= here, "{} {} {}", t, t_star, miss);
+            }
+            // A root when one is found: the output there meets the target.
+            let mut m = mem;
+            let at = npm.step(&mut m, t_star) - y;
+            if t_star != here && t_star != hot && t_star != cold {
+                prop_assert!(at.abs() < 1e-6 || miss.abs() <= band, "{} at {}", at, t_star);
+            }
+        }
+
+        #[test]
         fn lm_never_accepts_a_worse_cost_and_ends_no_worse_than_it_started(
             s in settings_strategy(),
             hist in proptest::collection::vec(20.0f64..140.0, 1..20),
