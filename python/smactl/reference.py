@@ -337,6 +337,8 @@ def rms_residual(w: ArrayLike, t: ArrayLike, y: ArrayLike) -> float:
 
 _EKF_SCALE_POINTS = 33
 _EKF_SCALE_FLOOR = 1e-8
+#: Rounding the direction guard forgives (core: `ekf::WRONG_WAY_ROUNDING`).
+_WRONG_WAY_ROUNDING = 1e-12
 _EKF_CAPACITY = 32
 
 
@@ -560,7 +562,7 @@ class AnpmReference:
         if s.get("max_wrong_way") is not None and anchor is not None:
             sign = math.copysign(1.0, t - anchor[0])  # f64::signum
             before, after = (-self.direction * (v - anchor[1]) * sign for v in (y - e, y - post))
-            if after > s["max_wrong_way"] and after > before:
+            if after > s["max_wrong_way"] and after > before + _WRONG_WAY_ROUNDING:
                 return self._reject("wrong_way", out)
         cap = s["p_max"] * metric
         d = np.where(np.diag(p) > cap, np.sqrt(cap / np.diag(p)), 1.0)

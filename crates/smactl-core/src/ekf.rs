@@ -81,6 +81,12 @@ pub const SCALE_POINTS: usize = 33;
 /// Smallest mean squared sensitivity of [`Scaling::Output`] (so `S_jj <= 1 / SCALE_FLOOR`).
 pub const SCALE_FLOOR: f64 = 1e-8;
 
+/// How much more wrong-way (strain) an update may leave than it found before the direction
+/// guard counts it ([`EkfSettings::max_wrong_way`]): rounding. An update that changes nothing
+/// (a zero innovation) leaves the same wrongness up to a few 1e-19, and with the guard at 0 that
+/// rounding decided; 1e-12 per update would take a million updates to bend a branch by 1e-6.
+pub const WRONG_WAY_ROUNDING: f64 = 1e-12;
+
 /// Settings of the iterated EKF and its guards. Missing keys take the [`Default`] values;
 /// unknown keys are errors. Units: strain is a fraction, temperature Celsius, weights in the
 /// layout of [`crate::mlp`].
@@ -964,7 +970,7 @@ impl Anpm {
             // Positive: the branch runs against the wire's direction from its anchor to t.
             let wrong = |y: f64| -self.direction * (y - e.y) * (t - e.t).signum();
             let (before, after) = (wrong(y_meas - innovation), wrong(y_meas - post));
-            if after > tol && after > before {
+            if after > tol && after > before + WRONG_WAY_ROUNDING {
                 return Err(reject(RejectReason::WrongWay, post, done));
             }
         }
