@@ -176,7 +176,6 @@ impl Default for ControllerSettings {
             // strain gradient pulls the current the wrong way on the flat parts.
             mpc: MpcSettings {
                 terminal_weight: 1.0,
-                hold_band: HOLD_BAND_STRAIN,
                 ..MpcSettings::default()
             },
             // A tight band on how far the EKF may bend a curve from the offline one (0.003
@@ -345,16 +344,6 @@ fn merge(base: serde_json::Value, patch: serde_json::Value) -> serde_json::Value
 /// Hz sine RMS 0.0030, the PID 0.0025), 0 gave 0.00054, 1e-4 and 5e-4 still 0.0030; on the four
 /// presets x 3 seeds 0 and 1e-4 are within 1 % of each other (docs/mpc.md).
 pub const WRONG_WAY_STRAIN: f64 = 0.0;
-
-/// The MPC's hold band ([`MpcSettings::hold_band`]) in the default settings, strain: half the
-/// simulated sensor's noise per sample (4e-4), about three times the output correction's
-/// (bias) noise at `bias_gain` 0.05. Without it a held setpoint inside a minor loop was a limit
-/// cycle, the current between its bounds every few seconds. With it (and the feedforward on
-/// the wire's side), on the four presets x 3 seeds (`benches/closed_loop_wires.py`), the
-/// steps' current slew fell from 0.91 to 0.39 A/s on `flexinol_90c` and mean settling from 8.2
-/// to 5.2 s; on 16 random wires 0.63 -> 0.20 A/s, 5.3 -> 4.3 s; RMS x0.989 on both. 1e-4 gave
-/// 0.53 A/s, 4e-4 0.25 but steps RMS +5 to +20 % (docs/mpc.md).
-pub const HOLD_BAND_STRAIN: f64 = 2e-4;
 
 /// Longest setpoint preview a step takes; the MPC holds the last value beyond it.
 pub const PREVIEW_MAX: usize = 32;

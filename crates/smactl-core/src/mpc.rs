@@ -1805,6 +1805,14 @@ mod tests {
                 lambda: f64::NAN,
                 ..MpcSettings::default()
             },
+            MpcSettings {
+                hold_band: -1e-4,
+                ..MpcSettings::default()
+            },
+            MpcSettings {
+                hold_band: f64::INFINITY,
+                ..MpcSettings::default()
+            },
         ];
         for s in bad {
             assert!(Mpc::new(s).is_err(), "{s:?}");
