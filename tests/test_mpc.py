@@ -246,6 +246,21 @@ def test_faults_are_a_status_with_u_min():
     sol = mpc.solve(40.0, 0.2, 1e300, 0.02)
     assert sol["status"] == "non_finite" and sol["u"] == 0.15
     assert math.isnan(mpc.observe(math.nan))
+    # The feedforward alone: NaN, never an exception, for what the solve refuses.
+    bad_ff = [
+        (math.nan, 0.02, 2.0),
+        (40.0, math.nan, 2.0),
+        (40.0, [], 2.0),
+        (40.0, 0.02, 0.0),
+        (40.0, 0.02, math.nan),
+        (40.0, 0.02, math.inf),
+    ]
+    for t, sp, r in bad_ff:
+        assert all(math.isnan(v) for v in mpc.feedforward(t, sp, r)), (t, sp, r)
+        if isinstance(sp, float):
+            mem = NPM.init(40.0)
+            got = ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, t, sp)
+            assert all(math.isnan(v) for v in got), (t, sp, r)
 
 
 def test_settings_presets_and_errors():

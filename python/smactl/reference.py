@@ -1203,6 +1203,8 @@ def mpc_feedforward(
     def out(temp: float) -> float:
         return npm.step(mem.copy(), temp)[0] - y_target
 
+    if not (math.isfinite(r) and r > 0.0):
+        return math.nan, math.nan
     f_here = out(t)
     if not (math.isfinite(f_here) and math.isfinite(t)):
         return math.nan, math.nan

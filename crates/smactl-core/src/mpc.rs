@@ -789,8 +789,8 @@ impl Mpc {
     /// there, the end of the reachable range on that side. Then the steady current holding
     /// the wire at `T*`, clipped to the bounds. When the setpoint is held over the horizon and
     /// the output at `t` is already within [`MpcSettings::hold_band`] of `y_target`,
-    /// `T* = t`. `(NaN, NaN)` if there is no setpoint, `t` is not finite or the model is not
-    /// finite where it is evaluated.
+    /// `T* = t`. `(NaN, NaN)` if there is no setpoint, `t` is not finite, `r` is not finite
+    /// and positive, or the model or the reachable range is not finite where it is evaluated.
     ///
     /// One side only, because the other can hold a root no wire has: wiping out a minor loop
     /// jumps the NPM's output back to the outer branch (up to ~1.5e-3 strain), so a few kelvin
@@ -798,7 +798,7 @@ impl Mpc {
     /// target (a step on `flexinol_90c_thermal10` held 1.3e-3 off for 15 s).
     pub fn feedforward(&self, npm: &Npm, th: &ThermalParams, x: &MpcInput<'_>) -> (f64, f64) {
         let s = &self.settings;
-        if x.setpoints.is_empty() {
+        if x.setpoints.is_empty() || !(x.r.is_finite() && x.r > 0.0) {
             return (f64::NAN, f64::NAN);
         }
         let (t, r) = (x.t, x.r);
@@ -821,6 +821,9 @@ impl Mpc {
         } else {
             let cold = th.steady_state(s.u_min.max(0.0), r);
             let hot = th.steady_state(s.u_max, r);
+            if !(cold.is_finite() && hot.is_finite()) {
+                return (f64::NAN, f64::NAN);
+            }
             let here = t.clamp(cold.min(hot), hot.max(cold));
             let heat = f_here * npm.major_direction() < 0.0;
             match Self::invert(&out, here, if heat { hot } else { cold }) {
@@ -1881,6 +1884,38 @@ mod tests {
     }
 
     #[test]
+    fn the_feedforward_of_bad_inputs_is_nan_not_a_panic() {
+        let npm = synthetic();
+        let th = ThermalParams::thesis();
+        let mpc = Mpc::new(MpcSettings::default()).unwrap();
+        let mem = npm.init(40.0);
+        let nan = f64::NAN;
+        for (t, r, sp) in [
+            (40.0, nan, &[0.02][..]),
+            (40.0, 0.0, &[0.02][..]),
+            (40.0, -2.0, &[0.02][..]),
+            (40.0, f64::INFINITY, &[0.02][..]),
+            (nan, 2.0, &[0.02][..]),
+            (40.0, 2.0, &[nan][..]),
+            (40.0, 2.0, &[][..]),
+        ] {
+            let x = MpcInput {
+                t,
+                memory: &mem,
+                u_prev: 0.3,
+                r,
+                bias: 0.0,
+                setpoints: sp,
+            };
+            let (t_star, u_ff) = mpc.feedforward(&npm, &th, &x);
+            assert!(
+                t_star.is_nan() && u_ff.is_nan(),
+                "{t} {r} {sp:?}: {t_star} {u_ff}"
+            );
+        }
+    }
+
+    #[test]
     fn the_feedforward_goes_the_way_the_wire_has_to() {
         // Hot on the major loop, then cooled into the dead band: asking for slightly less
         // strain must heat (the wire cannot lose strain by cooling), even where the model's
@@ -2177,11 +2212,15 @@ mod tests {
             } else {
                 prop_assert!(cold <= t_star && t_star <= here, "{} {} {}", t, t_star, miss);
             }
-            // A root when one is found: the output there meets the target.
-            let mut m = mem;
-            let at = npm.step(&mut m, t_star) - y;
-            if t_star != here && t_star != hot && t_star != cold {
-                prop_assert!(at.abs() < 1e-6 || miss.abs() <= band, "{} at {}", at, t_star);
+            // Stopped inside the range: the output crosses the target there (a root, or a
+            // wipe-out jump across it, where the search ends within its 1e-4 C bracket).
+            let f = |temp: f64| {
+                let mut m = mem;
+                npm.step(&mut m, temp) - y
+            };
+            if miss.abs() > band && t_star != here && t_star != hot && t_star != cold {
+                let crosses = (f(t_star - 2e-4) > 0.0) != (f(t_star + 2e-4) > 0.0);
+                prop_assert!(f(t_star).abs() < 1e-6 || crosses, "{} at {}", f(t_star), t_star);
             }
         }
 
