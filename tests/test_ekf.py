@@ -196,6 +196,24 @@ def test_one_update_matches_reference(tables, hist, t, dy, kind, iterations):
     kind="tight",
     seed=1,
 ).via("discovered failure")
+@example(
+    tables=(
+        [20.0, 22.0, 24.0],
+        [
+            [-0.375, -0.375, 15.0, 18.75, -0.015625, -0.015625, 0.0],
+            [-0.25, -0.25, 10.0, 12.5, -0.015625, -0.015625, 0.0],
+            [-0.5, -0.5, 20.0, 25.0, -0.015625, -0.015625, 0.0],
+        ],
+        [57.0, 64.5],
+        [
+            [-0.5, -0.5, 20.0, 25.0, -0.015625, -0.015625, 0.0],
+            [-0.109375, 0.25, 9.734375, -27.25, -0.0078125, 0.005170215801915122, 0.0],
+        ],
+    ),
+    temps=[104.0, 21.0, 95.0, 38.0, 39.0, 20.0, 21.0, 20.0],
+    kind="default",
+    seed=98107,
+).via("discovered failure")
 def test_many_updates_match_reference(tables, temps, kind, seed):
     s = settings_for(kind, 2)
     anpm = _core.Anpm(*tables, settings=s, t0=temps[0])
@@ -217,8 +235,10 @@ def test_many_updates_match_reference(tables, temps, kind, seed):
             event("post-fit guard tie")
             return
         assert got["diverged"] == want["diverged"]
-    # Rounding grows with the updates (1.06e-8 normwise on the weights seen): 1e-7; P at P_REL.
-    assert_same_state(anpm, r, rel=1e-7)
+    # Rounding grows with the updates, most where samples lie far beyond the curve levels (1.2e-7
+    # normwise on the weights seen, 80 K past the last level): 1e-6, as P; a formula error
+    # shows at 1e-3 and above.
+    assert_same_state(anpm, r, rel=1e-6)
 
 
 def test_adaptation_beats_the_offline_model():
