@@ -171,13 +171,16 @@ pub struct MpcSettings {
     /// behaviour before the setting existed, so old logs replay).
     #[serde(default)]
     pub monotone: bool,
-    /// Hold band, strain (0: none, the thesis). When the model's output at the present
-    /// temperature is already within this of the target `yd(k+N2) - bias`, the terminal
-    /// target is the present temperature (`T* = T(k)`, `u_ff` its steady current) instead of
-    /// the feedforward's inverse. Inside a minor loop the branches are flat for the width of
-    /// the dead band, so the inverse of a target a few 1e-5 away flips 10-20 K from one side
-    /// to the other as the sensor noise moves the bias, and a held setpoint became a limit
-    /// cycle with the current at its bounds. Missing in JSON: 0 (old logs replay).
+    /// Hold band, strain (0: none, in every preset). For a setpoint held over the horizon
+    /// (`yd(k..k+N2)` all equal) that the model's output at the present temperature already
+    /// meets within this, the terminal target is the present temperature (`T* = T(k)`, `u_ff`
+    /// its steady current) instead of the feedforward's inverse. Inside a minor loop the
+    /// branches are flat for the width of the dead band, so the inverse of a target a few 1e-5
+    /// away flips 10-20 K from one side to the other as the sensor noise moves the bias, and a
+    /// held setpoint is a limit cycle with the current at its bounds; 2e-4 calms it, but holding
+    /// the temperature still lets the estimate dither and the adapted NPM ratchet at the
+    /// dithers (a random wire's step stalled for 25 s), so it is off (docs/mpc.md). Missing in
+    /// JSON: 0 (old logs replay).
     #[serde(default)]
     pub hold_band: f64,
 }
