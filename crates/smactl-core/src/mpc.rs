@@ -798,7 +798,8 @@ impl Mpc {
     /// One side only, because the other can hold a root no wire has: wiping out a minor loop
     /// jumps the NPM's output back to the outer branch (up to ~1.5e-3 strain), so a few kelvin
     /// of cooling can "give" less strain, and the feedforward aimed the wire away from its
-    /// target (a step on `flexinol_90c_thermal10` held 1.3e-3 off for 15 s).
+    /// target (with a hold band on, a step on `flexinol_90c_thermal10` held 1.3e-3 off for
+    /// 15 s).
     pub fn feedforward(&self, npm: &Npm, th: &ThermalParams, x: &MpcInput<'_>) -> (f64, f64) {
         let s = &self.settings;
         if x.setpoints.is_empty() || !(x.r.is_finite() && x.r > 0.0) {
