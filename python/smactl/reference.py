@@ -1215,7 +1215,8 @@ def mpc_feedforward(
         hot = _steady_state(th, s["u_max"], r)
         here = min(max(t, min(cold, hot)), max(cold, hot))
         heat = f_here * npm.major_direction() < 0.0
-        found = _invert(out, here, hot if heat else cold)
+        f_start = f_here if here == t else out(here)
+        found = _invert(out, here, f_start, hot if heat else cold)
         if found is None:
             return math.nan, math.nan
         t_star = found
@@ -1223,10 +1224,12 @@ def mpc_feedforward(
     return t_star, u_ff
 
 
-def _invert(out: Callable[[float], float], start: float, stop: float) -> float | None:
-    """Root of `out` nearest `start` toward `stop`: a scan of 24 segments, then Illinois;
-    `stop` without a sign change (core: `Mpc::invert`)."""
-    a, fa = start, out(start)
+def _invert(
+    out: Callable[[float], float], start: float, f_start: float, stop: float
+) -> float | None:
+    """Root of `out` nearest `start` (where it is `f_start`) toward `stop`: a scan of 24
+    segments, then Illinois; `stop` without a sign change (core: `Mpc::invert`)."""
+    a, fa = start, f_start
     for i in range(1, 25):
         if not math.isfinite(fa):
             return None

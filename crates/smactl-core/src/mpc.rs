@@ -830,7 +830,9 @@ impl Mpc {
             }
             let here = t.clamp(cold.min(hot), hot.max(cold));
             let heat = f_here * npm.major_direction() < 0.0;
-            match Self::invert(&out, here, if heat { hot } else { cold }) {
+            // The output at T(k) is known already unless T(k) was outside the range.
+            let f_start = if here == t { f_here } else { out(here) };
+            match Self::invert(&out, (here, f_start), if heat { hot } else { cold }) {
                 Some(v) => v,
                 None => return (f64::NAN, f64::NAN),
             }
@@ -839,7 +841,7 @@ impl Mpc {
         (t_star, u_ff)
     }
 
-    /// The root of `out` nearest `from` on the way to `to`: the first sign change on a scan of
+    /// The root of `out` nearest `start = (from, out(from))` on the way to `to`: the first sign change on a scan of
     /// [`INVERT_SCAN`] equal segments, refined by Illinois regula falsi; without one, `to` (a
     /// wire goes on moving the way it has to until the bounds stop it: a target out of the
     /// model's reach, as an output correction makes it when the model is off, asks for the
@@ -847,9 +849,9 @@ impl Mpc {
     /// identified model is not monotone beyond the range it was identified over (a random
     /// wire's FOD curves fell to -0.007 strain 3 K below it), so the ends of the reachable
     /// range can have the same sign around a root.
-    fn invert(out: &impl Fn(f64) -> f64, from: f64, to: f64) -> Option<f64> {
+    fn invert(out: &impl Fn(f64) -> f64, start: (f64, f64), to: f64) -> Option<f64> {
+        let (from, mut fa) = start;
         let mut a = from;
-        let mut fa = out(a);
         for i in 1..=INVERT_SCAN {
             if !fa.is_finite() {
                 return None;
@@ -1874,17 +1876,17 @@ mod tests {
     fn the_inverse_is_the_nearest_root_on_the_way() {
         // Two roots (40 and 60) and both ends positive: a bracket of the ends sees none.
         let two = |t: f64| (t - 40.0) * (t - 60.0);
-        let up = Mpc::invert(&two, 30.0, 100.0).unwrap();
-        let down = Mpc::invert(&two, 100.0, 30.0).unwrap();
+        let up = Mpc::invert(&two, (30.0, two(30.0)), 100.0).unwrap();
+        let down = Mpc::invert(&two, (100.0, two(100.0)), 30.0).unwrap();
         assert!(
             (up - 40.0).abs() < 1e-3 && (down - 60.0).abs() < 1e-3,
             "{up} {down}"
         );
         // No root on the way: the far end, even where the model's output turns back.
         let none = |t: f64| (t - 52.0).powi(2) + 1.0;
-        assert_eq!(Mpc::invert(&none, 30.0, 100.0), Some(100.0));
-        assert_eq!(Mpc::invert(&none, 30.0, 30.0), Some(30.0));
-        assert_eq!(Mpc::invert(&|_| f64::NAN, 30.0, 100.0), None);
+        assert_eq!(Mpc::invert(&none, (30.0, none(30.0)), 100.0), Some(100.0));
+        assert_eq!(Mpc::invert(&none, (30.0, none(30.0)), 30.0), Some(30.0));
+        assert_eq!(Mpc::invert(&|_| f64::NAN, (30.0, f64::NAN), 100.0), None);
     }
 
     #[test]
