@@ -133,13 +133,17 @@ def test_residuals_and_jacobian_match_reference(s, hist, t, u_prev, sp, bias, u,
     y=st.floats(-0.01, 0.05),
     r=st.floats(1.0, 3.0),
     band=st.sampled_from([0.0, 2e-4, 3e-3]),
+    dt_hold=st.one_of(st.none(), st.floats(-3.0, 3.0)),
 )
-def test_feedforward_matches_reference(hist, y, r, band):
+def test_feedforward_matches_reference(hist, y, r, band, dt_hold):
     mpc = model(hold_band=band)
     mem = set_history(mpc, hist)
     t = hist[-1]
-    t_star, u_ff = mpc.feedforward(t, y, r)
-    t_ref, u_ref = ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, t, y, band)
+    # The last target, a few kelvin from the present temperature, or none.
+    t_hold = None if dt_hold is None else t + dt_hold
+    t_star, u_ff = mpc.feedforward(t, y, r, t_hold=t_hold)
+    hold = math.nan if t_hold is None else t_hold
+    t_ref, u_ref = ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, t, y, band, hold)
     # A moving preview ends at the same target, and the hold band does not apply to it.
     moving = mpc.feedforward(t, [y - 1e-3, y], r)
     assert moving == ref.mpc_feedforward(NPM, THERMAL, mpc.settings, mem, r, t, y, 0.0)
@@ -150,7 +154,9 @@ def test_feedforward_matches_reference(hist, y, r, band):
     miss = NPM.step(mem.copy(), t)[0] - y
     cold, hot = (ref._steady_state(THERMAL, u, r) for u in (0.15, 0.5))
     here = min(max(t, cold), hot)
-    if abs(miss) <= band:
+    if t_hold is not None and band > 0.0 and abs(NPM.step(mem.copy(), t_hold)[0] - y) <= band:
+        assert t_star == t_hold
+    elif abs(miss) <= band:
         assert t_star == t
     elif miss > 0.0:
         assert here <= t_star <= hot

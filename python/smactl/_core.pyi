@@ -226,6 +226,7 @@ class Mpc:
         bias: float = 0.0,
         memory: str | None = None,
         trace: bool = False,
+        t_hold: float | None = None,
     ) -> dict[str, object]: ...
     def feedforward(
         self,
@@ -234,6 +235,7 @@ class Mpc:
         r: float,
         bias: float = 0.0,
         memory: str | None = None,
+        t_hold: float | None = None,
     ) -> tuple[float, float]: ...
     def residuals(
         self,

@@ -1130,7 +1130,11 @@ def mpc_residuals(
     res: list[float] = []
     rows: list[Array] = []
     direction = npm.major_direction() if s.get("monotone", False) else 0.0
+    # The envelope starts at the present output, any first move continuing it (core:
+    # `monotone_start`, the NaN direction).
     env: tuple[float, Array, float] | None = None
+    if direction != 0.0:
+        env = (npm.step(m.copy(), t)[0], np.zeros(nu), math.nan)
     span = npm.major_span() if th.latent_heat_j_per_g > 0.0 else 0.0
     y_prev = npm.step(m.copy(), t)[0] if span != 0.0 else math.nan
     for j in range(1, n2 + 1):
@@ -1164,7 +1168,8 @@ def mpc_residuals(
             m.peak = _Ext(m.peak.t, m.peak.y, dt.copy(), dy.copy())
         # Monotone envelope (core: `monotone_envelope`): hold the last value where the model
         # moves against the wire's direction while the temperature keeps its own.
-        if env is not None and direction != 0.0 and moved_t != 0.0 and env[2] == moved_t:
+        continues = env is not None and (env[2] == moved_t or math.isnan(env[2]))
+        if env is not None and direction != 0.0 and moved_t != 0.0 and continues:
             if (y - env[0]) * direction * moved_t < 0.0:
                 y, dy = env[0], env[1]
         env = (y, dy, moved_t)
@@ -1196,9 +1201,11 @@ def mpc_feedforward(
     t: float,
     y_target: float,
     hold_band: float = 0.0,
+    t_hold: float = math.nan,
 ) -> tuple[float, float]:
     """T* nearest `t` where the NPM stepped straight from `mem` outputs y_target, on the side
-    the wire has to go, or `t` inside `hold_band`; and u_ff (core: `Mpc::feedforward`)."""
+    the wire has to go, or inside `hold_band` the last target `t_hold`, else `t`; and u_ff
+    (core: `Mpc::feedforward`)."""
 
     def out(temp: float) -> float:
         return npm.step(mem.copy(), temp)[0] - y_target
@@ -1208,7 +1215,10 @@ def mpc_feedforward(
     f_here = out(t)
     if not (math.isfinite(f_here) and math.isfinite(t)):
         return math.nan, math.nan
-    if abs(f_here) <= hold_band:
+    f_hold = out(t_hold) if hold_band > 0.0 and math.isfinite(t_hold) else math.nan
+    if abs(f_hold) <= hold_band:
+        t_star = t_hold
+    elif abs(f_here) <= hold_band:
         t_star = t
     else:
         cold = _steady_state(th, max(s["u_min"], 0.0), r)
@@ -1273,6 +1283,7 @@ def mpc_solve(
     r: float,
     setpoints: Sequence[float],
     bias: float = 0.0,
+    t_hold: float = math.nan,
 ) -> dict[str, Any]:
     """The LM MPC: (2.40) with the sign written out, box constraints by an active set."""
     nu, u_min, u_max = s["nu"], s["u_min"], s["u_max"]
@@ -1286,7 +1297,7 @@ def mpc_solve(
         y_target = setpoints[min(s["n2"], len(setpoints) - 1)] - bias
         held = all(v == setpoints[0] for v in used)
         band = s["hold_band"] if held else 0.0
-        t_target, u_ff = mpc_feedforward(npm, th, s, mem, r, t, y_target, band)
+        t_target, u_ff = mpc_feedforward(npm, th, s, mem, r, t, y_target, band, t_hold)
     t_term = t_target if math.isfinite(t_target) else t
 
     def evaluate(u: Array) -> tuple[float, Array, Array]:

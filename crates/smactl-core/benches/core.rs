@@ -33,6 +33,7 @@ fn bench_mpc(c: &mut Criterion) {
             r: 2.0,
             bias: 0.0005,
             setpoints: &[0.02],
+            t_hold: f64::NAN,
         };
         c.bench_function(name, |b| b.iter(|| mpc.solve(&npm, &th, black_box(&x))));
     }

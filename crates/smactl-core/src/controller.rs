@@ -488,6 +488,9 @@ struct ControllerState {
     /// Low-passed temperature correction, K per sample.
     #[serde(default)]
     correction_mean: f64,
+    /// The MPC's last terminal target while the setpoint was held (NaN: none), C.
+    #[serde(default = "nan")]
+    t_hold: f64,
     last_setpoint: f64,
     last_strain: f64,
     over_temperature: bool,
@@ -496,6 +499,10 @@ struct ControllerState {
 
 fn one() -> f64 {
     1.0
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 impl From<Controller> for ControllerState {
@@ -536,6 +543,7 @@ impl Controller {
             bias: 0.0,
             h_scale: 1.0,
             correction_mean: 0.0,
+            t_hold: f64::NAN,
             last_setpoint: f64::NAN,
             last_strain: f64::NAN,
             over_temperature: false,
@@ -561,6 +569,7 @@ impl Controller {
         s.bias = 0.0;
         s.h_scale = 1.0;
         s.correction_mean = 0.0;
+        s.t_hold = f64::NAN;
         s.last_setpoint = f64::NAN;
         s.last_strain = f64::NAN;
         s.over_temperature = false;
@@ -718,6 +727,7 @@ impl Controller {
         if fault != Fault::None {
             out.command_a = 0.0;
             self.state.pid.reset();
+            self.state.t_hold = f64::NAN;
         }
         self.state.u_prev = out.command_a;
         out
@@ -727,6 +737,8 @@ impl Controller {
     fn command(&mut self, x: &StepInput, t: f64, r: f64, out: &mut StepOutput) -> Fault {
         let s = &mut self.state;
         let (lo, hi) = (s.settings.u_min_a, s.settings.u_max_a);
+        // Only an MPC step that aims at a held setpoint leaves a target to hold on to.
+        let t_hold = std::mem::replace(&mut s.t_hold, f64::NAN);
         match s.mode {
             Mode::OpenLoop => {
                 if !x.open_loop_a.is_finite() {
@@ -753,9 +765,15 @@ impl Controller {
                     r,
                     bias: s.bias,
                     setpoints,
+                    t_hold,
                 };
                 let thermal = s.thermal.with_convection_scale(s.h_scale);
                 let sol = self.mpc.solve(s.anpm.npm(), &thermal, &input);
+                s.t_hold = if Mpc::held(setpoints, self.mpc.settings().n2) {
+                    sol.t_target
+                } else {
+                    f64::NAN
+                };
                 out.mpc_cost = sol.cost;
                 out.mpc_iterations = sol.iterations as u32;
                 if sol.status.is_fault() {

@@ -371,6 +371,10 @@ pub struct MpcInput<'a> {
     /// Setpoints from now on: `setpoints[j]` is the target of `y_p(k+j)`, the last entry
     /// holds beyond the slice. `[yd]` is the thesis's constant `yd(k)`.
     pub setpoints: &'a [f64],
+    /// The temperature the previous solve aimed at for the same held setpoint, C (NaN:
+    /// none). With [`MpcSettings::hold_band`], a held setpoint the model still meets there
+    /// keeps it as the target (see [`Mpc::feedforward`]).
+    pub t_hold: f64,
 }
 
 /// The result of one solve.
@@ -510,7 +514,9 @@ impl Anchors {
 /// One step of the monotone envelope (see [`MpcSettings::monotone`]): `(y, dy)` unless the
 /// temperature kept its direction (`moved`, the sign of this step's change) and the strain
 /// moved against `dir * moved`, in which case the envelope's last value and derivative are
-/// held. `dir = 0` turns it off; a reversal of the temperature restarts it.
+/// held. `dir = 0` turns it off; a reversal of the temperature restarts it. A direction of
+/// NaN in `env` is the start (the present output, [`monotone_start`]), which any first
+/// move continues.
 #[inline]
 fn monotone_envelope(
     env: &mut Option<(f64, UVec, f64)>,
@@ -520,7 +526,7 @@ fn monotone_envelope(
     dir: f64,
 ) -> (f64, UVec) {
     let out = match *env {
-        Some((ye, dye, m)) if dir != 0.0 && moved != 0.0 && m == moved => {
+        Some((ye, dye, m)) if dir != 0.0 && moved != 0.0 && (m == moved || m.is_nan()) => {
             if (y - ye) * dir * moved < 0.0 {
                 (ye, dye)
             } else {
@@ -531,6 +537,17 @@ fn monotone_envelope(
     };
     *env = Some((out.0, out.1, moved));
     out
+}
+
+/// The monotone envelope's start: the model's output at the present temperature (whose
+/// derivative with respect to U is 0), so that the first predicted step is held too when it
+/// moves against the wire. Without it a wipe-out on that step (the NPM's loops do not close:
+/// up to 4e-3 strain on a random wire) set the envelope at the jump, and the horizon saw
+/// only that the wire "loses" strain cooling out of a minor loop: a step stalled for 25 s
+/// with the estimate dithering at the loop's lower end. `None` when the envelope is off.
+#[inline]
+fn monotone_start(npm: &Npm, mem: &Memory, t: f64, dir: f64) -> Option<(f64, UVec, f64)> {
+    (dir != 0.0).then(|| (npm.step(&mut { *mem }, t), UVec::zeros(), f64::NAN))
 }
 
 /// Bitwise equality of two extrema.
@@ -605,7 +622,7 @@ impl Mpc {
     /// Whether the setpoint is held over the horizon (the same value up to `y_d(k+N2)`): only
     /// then does the hold band apply, since a moving reference reverses on purpose.
     #[inline]
-    fn held(sp: &[f64], n2: usize) -> bool {
+    pub(crate) fn held(sp: &[f64], n2: usize) -> bool {
         sp[..sp.len().min(n2 + 1)].iter().all(|v| *v == sp[0])
     }
 
@@ -632,7 +649,7 @@ impl Mpc {
         let mut anchors = Anchors::new();
         // The monotone envelope: the last costed (y, dy/dU) and the sign of the temperature
         // step that produced it.
-        let mut env: Option<(f64, UVec, f64)> = None;
+        let mut env = monotone_start(npm, &mem, t, dir);
         // The model's output at the present temperature, for the latent heat's secant.
         let mut y_prev = if span != 0.0 {
             npm.step(&mut { mem }, t)
@@ -820,7 +837,14 @@ impl Mpc {
         if !(f_here.is_finite() && t.is_finite()) {
             return (f64::NAN, f64::NAN);
         }
-        let t_star = if f_here.abs() <= hold_band {
+        let f_hold = if hold_band > 0.0 && x.t_hold.is_finite() {
+            out(x.t_hold)
+        } else {
+            f64::NAN
+        };
+        let t_star = if f_hold.abs() <= hold_band {
+            x.t_hold
+        } else if f_here.abs() <= hold_band {
             t
         } else {
             let cold = th.steady_state(s.u_min.max(0.0), r);
@@ -1169,6 +1193,7 @@ mod tests {
                 r: r_ohm,
                 bias,
                 setpoints: &sp[..len],
+                t_hold: f64::NAN,
             };
             let sol = mpc.solve(&npm, &model_th, &x);
             run.err.push(sp[0] - y_true);
@@ -1537,6 +1562,84 @@ mod tests {
     }
 
     #[test]
+    fn the_envelope_starts_at_the_present_output() {
+        let d = |v: f64| UVec::repeat(v);
+        // Contracting wire (dir -1): a first step that cools and loses strain is held at the
+        // present output with no derivative, one that heats and loses strain is not.
+        let mut env = Some((0.015, d(0.0), f64::NAN));
+        let (y, dy) = monotone_envelope(&mut env, 0.011, d(3.0), -1.0, -1.0);
+        assert_eq!((y, dy), (0.015, d(0.0)));
+        let mut env = Some((0.015, d(0.0), f64::NAN));
+        assert_eq!(
+            monotone_envelope(&mut env, 0.011, d(3.0), 1.0, -1.0).0,
+            0.011
+        );
+        // Off: the start changes nothing.
+        let mut env = Some((0.015, d(0.0), f64::NAN));
+        assert_eq!(
+            monotone_envelope(&mut env, 0.011, d(3.0), -1.0, 0.0).0,
+            0.011
+        );
+    }
+
+    #[test]
+    fn a_wipe_out_jump_on_the_first_predicted_step_is_held() {
+        // A model whose loops do not close: the FOD curves from 90 C up start rising 25 K
+        // later than the others, so cooling out of a minor loop (60 -> 80 -> 60.02 C) inside
+        // the outer cooling branch from 110 C drops back onto that flatter branch (2e-3).
+        let mut npm = synthetic();
+        for (l, w) in npm.fod.levels.iter().zip(npm.fod.weights.iter_mut()) {
+            if *l >= 90.0 {
+                w[2] = 0.3 * 40.0;
+                w[3] = 0.2 * 35.0;
+            }
+        }
+        let mut mem = npm.init(30.0);
+        for t in [110.0, 60.0, 80.0, 60.02] {
+            npm.step(&mut mem, t);
+        }
+        let y_here = npm.step(&mut { mem }, 60.02);
+        let y_out = npm.step(&mut { mem }, 59.5);
+        assert!(y_out < y_here - 1e-3, "no jump: {y_here} -> {y_out}");
+        let th = ThermalParams::thesis();
+        let settings = MpcSettings {
+            n1: 1,
+            terminal_weight: 0.0,
+            ..MpcSettings::default()
+        };
+        let x = MpcInput {
+            t: 60.02,
+            memory: &mem,
+            u_prev: 0.15,
+            r: th.resistance_ohm,
+            bias: 0.0,
+            setpoints: &[0.03],
+            t_hold: f64::NAN,
+        };
+        // At the lowest current the wire cools from the first predicted step on.
+        let u = UVec::repeat(0.15);
+        let strain_rows = |monotone: bool| {
+            let mpc = Mpc::new(MpcSettings {
+                monotone,
+                ..settings
+            })
+            .unwrap();
+            let mut rows = [(0.0, UVec::zeros()); 16];
+            mpc.residuals(&npm, &th, &x, &u, f64::NAN, &mut rows);
+            rows[..settings.n2].to_vec()
+        };
+        let held = strain_rows(true);
+        let r_here = (0.03 - y_here) / settings.y_scale;
+        assert!(
+            held.iter()
+                .all(|(r, dr)| (r - r_here).abs() < 1e-9 && dr.norm() == 0.0),
+            "{held:?}"
+        );
+        // Without the envelope the first step already shows the jump.
+        assert!(strain_rows(false)[0].0 > r_here + 1.0);
+    }
+
+    #[test]
     fn monotone_envelope_holds_moves_against_the_direction() {
         let d = |v: f64| UVec::repeat(v);
         let mut env = None;
@@ -1609,6 +1712,7 @@ mod tests {
             r: 2.0,
             bias: 0.0,
             setpoints: &sp,
+            t_hold: f64::NAN,
         };
         let mut out = vec![(0.0, UVec::zeros()); mpc.n_residuals()];
         let n = mpc.residuals(
@@ -1726,6 +1830,7 @@ mod tests {
             r: 2.0,
             bias: 0.0,
             setpoints: &[0.02],
+            t_hold: f64::NAN,
         };
         assert!(!mpc.solve(&npm, &th, &ok).status.is_fault());
         let nan = f64::NAN;
@@ -1742,10 +1847,12 @@ mod tests {
             MpcInput { bias: nan, ..ok },
             MpcInput {
                 setpoints: &[],
+                t_hold: f64::NAN,
                 ..ok
             },
             MpcInput {
                 setpoints: &sp_nan,
+                t_hold: f64::NAN,
                 ..ok
             },
         ];
@@ -1763,6 +1870,7 @@ mod tests {
             &th,
             &MpcInput {
                 setpoints: &long,
+                t_hold: f64::NAN,
                 ..ok
             },
         );
@@ -1843,6 +1951,7 @@ mod tests {
             r: 2.0,
             bias: 0.0,
             setpoints: &[y],
+            t_hold: f64::NAN,
         };
         mpc.feedforward(npm, th, &x)
     }
@@ -1912,6 +2021,7 @@ mod tests {
                 r,
                 bias: 0.0,
                 setpoints: sp,
+                t_hold: f64::NAN,
             };
             let (t_star, u_ff) = mpc.feedforward(&npm, &th, &x);
             assert!(
@@ -1957,6 +2067,46 @@ mod tests {
     }
 
     #[test]
+    fn a_held_target_is_kept_while_the_model_meets_it_there() {
+        let npm = synthetic();
+        let th = ThermalParams::thesis();
+        let mut mem = npm.init(31.0);
+        let y = npm.step(&mut mem, 70.0);
+        // The estimate has dithered 0.3 K up since the target 70 C was chosen.
+        let y_here = npm.step(&mut mem, 70.3);
+        let ff_hold = |band: f64, t_hold: f64, sp: f64| {
+            let mpc = Mpc::new(MpcSettings {
+                hold_band: band,
+                ..MpcSettings::default()
+            })
+            .unwrap();
+            let x = MpcInput {
+                t: 70.3,
+                memory: &mem,
+                u_prev: 0.3,
+                r: 2.0,
+                bias: 0.0,
+                setpoints: &[sp],
+                t_hold,
+            };
+            mpc.feedforward(&npm, &th, &x).0
+        };
+        let sp = 0.5 * (y + y_here);
+        assert!((y - sp).abs() < 2e-4 && (y_here - sp).abs() < 2e-4);
+        // Kept: the last target still meets the setpoint, though the present temperature does.
+        assert_eq!(ff_hold(2e-4, 70.0, sp), 70.0);
+        // Without a last target, the present temperature (the band as before).
+        assert_eq!(ff_hold(2e-4, f64::NAN, sp), 70.3);
+        // A last target the model no longer meets is dropped.
+        let off = sp + 3e-4;
+        assert!((npm.step(&mut { mem }, 70.0) - off).abs() > 2e-4);
+        assert_ne!(ff_hold(2e-4, 70.0, off), 70.0);
+        // No band, no holding: the inverse.
+        let t_inv = ff_hold(0.0, 70.0, sp);
+        assert!(t_inv != 70.0 && t_inv != 70.3, "{t_inv}");
+    }
+
+    #[test]
     fn the_hold_band_applies_to_a_held_setpoint_only() {
         let npm = synthetic();
         let th = ThermalParams::thesis();
@@ -1978,6 +2128,7 @@ mod tests {
                 r: 2.0,
                 bias: 0.0,
                 setpoints: sp,
+                t_hold: f64::NAN,
             };
             let sol = mpc.solve(&npm, &th, &x);
             assert_eq!(
@@ -2118,6 +2269,7 @@ mod tests {
             r: 2.0,
             bias: 0.0,
             setpoints: &[0.02],
+            t_hold: f64::NAN,
         };
         let u = UVec::from([0.5, 0.15, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let sig = signature(&mpc, &npm, &th, &x, &u);
@@ -2175,7 +2327,7 @@ mod tests {
             let th = ThermalParams::thesis();
             let mem = memory_for(&npm, &hist);
             let mpc = Mpc::new(s).unwrap();
-            let x = MpcInput { t, memory: &mem, u_prev, r, bias, setpoints: &sp };
+            let x = MpcInput { t, memory: &mem, u_prev, r, bias, setpoints: &sp, t_hold: f64::NAN };
             let a = mpc.solve(&npm, &th, &x);
             let b = mpc.solve(&npm, &th, &x);
             prop_assert!(a.u >= s.u_min && a.u <= s.u_max, "{:?}", a);
@@ -2203,7 +2355,7 @@ mod tests {
             let th = ThermalParams::thesis();
             let mem = memory_for(&npm, &hist);
             let mpc = Mpc::new(MpcSettings { hold_band: band, ..MpcSettings::default() }).unwrap();
-            let x = MpcInput { t, memory: &mem, u_prev: 0.3, r: 2.0, bias: 0.0, setpoints: &[y] };
+            let x = MpcInput { t, memory: &mem, u_prev: 0.3, r: 2.0, bias: 0.0, setpoints: &[y], t_hold: f64::NAN };
             let (t_star, u_ff) = mpc.feedforward(&npm, &th, &x);
             let mut m = mem;
             let miss = npm.step(&mut m, t) - y;
@@ -2244,7 +2396,7 @@ mod tests {
             let mem = memory_for(&npm, &hist);
             let mpc = Mpc::new(s).unwrap();
             let sps = [sp];
-            let x = MpcInput { t, memory: &mem, u_prev, r: 2.0, bias, setpoints: &sps };
+            let x = MpcInput { t, memory: &mem, u_prev, r: 2.0, bias, setpoints: &sps, t_hold: f64::NAN };
             let mut costs = Vec::new();
             let sol = mpc.solve_observed(&npm, &th, &x, |it| costs.push(*it));
             let mut current = f64::INFINITY;
@@ -2275,7 +2427,7 @@ mod tests {
             let th = ThermalParams::thesis();
             let mem = memory_for(&npm, &hist);
             let mpc = Mpc::new(s).unwrap();
-            let x = MpcInput { t, memory: &mem, u_prev: 0.3, r: 2.0, bias: 0.001, setpoints: &sp };
+            let x = MpcInput { t, memory: &mem, u_prev: 0.3, r: 2.0, bias: 0.001, setpoints: &sp, t_hold: f64::NAN };
             let u = UVec::from(u);
             let n = mpc.n_residuals();
             let (r0, jac) = rows(&mpc, &npm, &th, &x, &u, n);

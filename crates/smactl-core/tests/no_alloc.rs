@@ -62,6 +62,7 @@ fn mpc_solve_does_not_allocate() {
                     r: 2.0,
                     bias: 0.001,
                     setpoints: sp,
+                    t_hold: f64::NAN,
                 };
                 let sol = mpc.solve(&npm, &th, &x);
                 u_prev = sol.u;
@@ -76,6 +77,7 @@ fn mpc_solve_does_not_allocate() {
                 r: 2.0,
                 bias: 0.0,
                 setpoints: &nan,
+                t_hold: f64::NAN,
             };
             std::hint::black_box(mpc.solve(&npm, &th, &bad));
         });

@@ -256,9 +256,11 @@ impl PyMpc {
     /// One solve from temperature estimate `t_est`, previous current `u_prev`, resistance `r`,
     /// setpoint (a float, or a sequence: entry j is the target of y(k+j)) and output `bias`.
     /// `memory`: a JSON snapshot to predict from instead of the internal memory. `trace`: add
-    /// the LM iterations. Returns a dict (u, u_vec, cost, iterations, converged, status,
-    /// t_target, u_ff[, trace]). Faults are a status (u = u_min), not an exception.
-    #[pyo3(signature = (t_est, u_prev, r, setpoint, bias=0.0, memory=None, trace=false))]
+    /// the LM iterations. `t_hold`: the previous solve's `t_target` for the same held
+    /// setpoint (the hold band keeps it while the model meets the setpoint there). Returns a
+    /// dict (u, u_vec, cost, iterations, converged, status, t_target, u_ff[, trace]). Faults
+    /// are a status (u = u_min), not an exception.
+    #[pyo3(signature = (t_est, u_prev, r, setpoint, bias=0.0, memory=None, trace=false, t_hold=None))]
     #[allow(clippy::too_many_arguments)]
     fn solve<'py>(
         &self,
@@ -270,6 +272,7 @@ impl PyMpc {
         bias: f64,
         memory: Option<&str>,
         trace: bool,
+        t_hold: Option<f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let npm = self.npm()?;
         let mem = self.memory_for(memory)?;
@@ -284,6 +287,7 @@ impl PyMpc {
                 r,
                 bias,
                 setpoints: &sp,
+                t_hold: t_hold.unwrap_or(f64::NAN),
             };
             if trace {
                 mpc.solve_observed(npm, th, &x, |it| {
@@ -312,9 +316,10 @@ impl PyMpc {
 
     /// The feedforward `(T*, u_ff)` the solve from temperature `t_est` with this `setpoint`
     /// (a float or a sequence, as in `solve`) and `bias` starts from: the temperature at
-    /// which the model outputs `yd(k+N2) - bias`, on the side the wire has to go, or `t_est`
-    /// for a held setpoint within the hold band; and the current holding it.
-    #[pyo3(signature = (t_est, setpoint, r, bias=0.0, memory=None))]
+    /// which the model outputs `yd(k+N2) - bias`, on the side the wire has to go, or, for a
+    /// held setpoint within the hold band, `t_hold` (the previous target) or `t_est`; and the
+    /// current holding it.
+    #[pyo3(signature = (t_est, setpoint, r, bias=0.0, memory=None, t_hold=None))]
     fn feedforward(
         &self,
         t_est: f64,
@@ -322,6 +327,7 @@ impl PyMpc {
         r: f64,
         bias: f64,
         memory: Option<&str>,
+        t_hold: Option<f64>,
     ) -> PyResult<(f64, f64)> {
         let npm = self.npm()?;
         let mem = self.memory_for(memory)?;
@@ -333,6 +339,7 @@ impl PyMpc {
             r,
             bias,
             setpoints: &sp,
+            t_hold: t_hold.unwrap_or(f64::NAN),
         };
         Ok(self.mpc.feedforward(npm, &self.thermal, &x))
     }
@@ -362,6 +369,7 @@ impl PyMpc {
             r,
             bias,
             setpoints: &sp,
+            t_hold: f64::NAN,
         };
         let n = self.mpc.n_residuals();
         let mut out = vec![(0.0, UVec::zeros()); n];
@@ -401,6 +409,7 @@ impl PyMpc {
             r,
             bias,
             setpoints: &sp,
+            t_hold: f64::NAN,
         };
         Ok(self.mpc.cost(npm, &self.thermal, &x, &uv, t_target))
     }
