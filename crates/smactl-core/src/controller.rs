@@ -174,8 +174,13 @@ impl Default for ControllerSettings {
             // 0.00057 against 0.0141 / 0.0116 at the MPC's own default of 0.2/K: the identified
             // curves rise slightly before the transformation, so with a weak terminal term the
             // strain gradient pulls the current the wrong way on the flat parts.
+            // The hold band at 2e-4 strain (half the camera's noise): a held step's current sat
+            // at one of its bounds for 60 % of the holds on `flexinol_90c` without it, 14 %
+            // with it (22-48 % and 10-25 % on the other three wires), the steps' slew 0.99 ->
+            // 0.22 A/s, for steps RMS x1.03 (`benches/closed_loop_wires.py`, docs/mpc.md).
             mpc: MpcSettings {
                 terminal_weight: 1.0,
+                hold_band: 2e-4,
                 ..MpcSettings::default()
             },
             // A tight band on how far the EKF may bend a curve from the offline one (0.003
@@ -895,6 +900,49 @@ mod tests {
                     .sqrt();
                 assert!(rms < 1e-3, "{mode:?} segment {seg}: settled rms {rms}");
             }
+        }
+    }
+
+    #[test]
+    fn a_settled_hold_keeps_its_target_and_anything_else_drops_it() {
+        let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
+        // The camera's noise: the estimate dithers, the last target stays.
+        let mut plant = ModelPlant(ExampleWire::new(1.0, 4e-4, 1));
+        let mut u = 0.0;
+        let mut targets = Vec::new();
+        for _ in 0..1500 {
+            let y = plant.step(u);
+            u = c.step(&input(y, 0.02)).command_a;
+            targets.push(c.state.t_hold);
+        }
+        // Settled: over the last 10 s the target changes a few times (5 here; a new one when
+        // the bias or the adapted model moves the old one out of the band), not at every
+        // sample as the noisy estimate does (332 of 332 with the last target ignored).
+        let last = &targets[targets.len() - 333..];
+        let changes = last
+            .windows(2)
+            .filter(|w| w[0].to_bits() != w[1].to_bits())
+            .count();
+        assert!(
+            last.iter().all(|t| t.is_finite()) && changes <= 20,
+            "{changes} changes"
+        );
+        // A moving preview, an open-loop step, a fault: no target to keep.
+        let held = c.clone();
+        let x = StepInput {
+            preview: Preview::from_slice(&[0.021; 6]),
+            ..input(plant.step(u), 0.02)
+        };
+        c.step(&x);
+        assert!(c.state.t_hold.is_nan());
+        for (mode, x) in [
+            (Mode::OpenLoop, input(0.02, 0.02)),
+            (Mode::Mpc, input(f64::NAN, 0.02)),
+        ] {
+            let mut d = held.clone();
+            d.set_mode(mode);
+            d.step(&x);
+            assert!(d.state.t_hold.is_nan(), "{mode:?}");
         }
     }
 

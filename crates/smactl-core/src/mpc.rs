@@ -171,16 +171,16 @@ pub struct MpcSettings {
     /// behaviour before the setting existed, so old logs replay).
     #[serde(default)]
     pub monotone: bool,
-    /// Hold band, strain (0: none, in every preset). For a setpoint held over the horizon
-    /// (`yd(k..k+N2)` all equal) that the model's output at the present temperature already
-    /// meets within this, the terminal target is the present temperature (`T* = T(k)`, `u_ff`
-    /// its steady current) instead of the feedforward's inverse. Inside a minor loop the
-    /// branches are flat for the width of the dead band, so the inverse of a target a few 1e-5
-    /// away flips 10-20 K from one side to the other as the sensor noise moves the bias, and a
-    /// held setpoint is a limit cycle with the current at its bounds; 2e-4 calms it, but holding
-    /// the temperature still lets the estimate dither and the adapted NPM ratchet at the
-    /// dithers (a random wire's step stalled for 25 s), so it is off (docs/mpc.md). Missing in
-    /// JSON: 0 (old logs replay).
+    /// Hold band, strain (0: none; the MPC presets have none, the controller's default has
+    /// 2e-4). For a setpoint held over the horizon (`yd(k..k+N2)` all equal) that the model
+    /// already meets within this at the previous solve's target ([`MpcInput::t_hold`]) or at
+    /// the present temperature, the terminal target is that temperature (`u_ff` its steady
+    /// current) instead of the feedforward's inverse. Inside a minor loop the branches are
+    /// flat for the width of the dead band, so the inverse of a target a few 1e-5 away flips
+    /// 10-20 K from one side to the other as the sensor noise moves the bias, and a held
+    /// setpoint is a limit cycle with the current at its bounds. Keeping the last target, not
+    /// the present temperature, gives the hold an anchor: the estimate does not walk with its
+    /// own dithers. Missing in JSON: 0 (old logs replay).
     #[serde(default)]
     pub hold_band: f64,
 }
@@ -808,8 +808,8 @@ impl Mpc {
     /// then Illinois regula falsi to 1e-4 C or 1e-9 strain); if `y_target` is out of reach
     /// there, the end of the reachable range on that side. Then the steady current holding
     /// the wire at `T*`, clipped to the bounds. When the setpoint is held over the horizon and
-    /// the output at `t` is already within [`MpcSettings::hold_band`] of `y_target`,
-    /// `T* = t`. `(NaN, NaN)` if there is no setpoint, `t` is not finite, `r` is not finite
+    /// the output at the last target `x.t_hold`, or else at `t`, is already within
+    /// [`MpcSettings::hold_band`] of `y_target`, `T*` is that temperature. `(NaN, NaN)` if there is no setpoint, `t` is not finite, `r` is not finite
     /// and positive, or the model or the reachable range is not finite where it is evaluated.
     ///
     /// One side only, because the other can hold a root no wire has: wiping out a minor loop
