@@ -494,9 +494,11 @@ struct ControllerState {
     #[serde(default)]
     correction_mean: f64,
     /// The MPC's last terminal target while the setpoint was held (NaN: none), C.
-    #[serde(default = "nan")]
+    #[serde(default = "nan", with = "nan_as_null")]
     t_hold: f64,
+    #[serde(with = "nan_as_null")]
     last_setpoint: f64,
+    #[serde(with = "nan_as_null")]
     last_strain: f64,
     over_temperature: bool,
     steps: u64,
@@ -508,6 +510,25 @@ fn one() -> f64 {
 
 fn nan() -> f64 {
     f64::NAN
+}
+
+/// A float whose NaN means "none": JSON has no NaN and serde_json writes it as `null`, which
+/// reads back as NaN here (a snapshot taken before the first setpoint, or while no target is
+/// held, restores).
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_nan() {
+            s.serialize_none()
+        } else {
+            s.serialize_f64(*v)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 impl From<Controller> for ControllerState {
@@ -1066,6 +1087,26 @@ mod tests {
         assert!(e.to_string().contains("u_min_a"), "{e}");
         assert!(ControllerSettings::preset("thesis").is_ok());
         assert!(ControllerSettings::preset("nope").is_err());
+    }
+
+    #[test]
+    fn a_snapshot_with_nothing_held_restores() {
+        // Before the first sample (no setpoint, no strain yet) and on a moving reference (no
+        // target held): the NaNs go out as JSON nulls and come back as NaNs.
+        let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
+        for step in [false, true] {
+            if step {
+                c.step(&StepInput {
+                    preview: Preview::from_slice(&[0.021; 6]),
+                    ..input(0.03, 0.02)
+                });
+                assert!(c.state.t_hold.is_nan());
+            }
+            let text = serde_json::to_string(&c).unwrap();
+            let back: Controller = serde_json::from_str(&text).unwrap();
+            assert_eq!(serde_json::to_string(&back).unwrap(), text);
+            assert_eq!(back.state.last_setpoint.is_nan(), !step);
+        }
     }
 
     #[test]
