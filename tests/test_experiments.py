@@ -26,11 +26,16 @@ from smactl import experiments, identify
 from smactl.report import metrics_for_run
 from smactl.runlog import RunData
 
+# Each wire over its own current range, as the demo and `benches/closed_loop_wires.py` run it
+# (the thin wire at 80-267 mA; the others at the thesis's 150-500 mA).
 WIRES = {
-    "flexinol_90c": (0.15, 0.5),
-    "flexinol_90c_plus10k": (0.15, 0.5),
-    "flexinol_90c_thin": (0.1, 0.3),
-    "flexinol_90c_thermal10": (0.15, 0.5),
+    plant: identify.current_range(identify.thermal_for_plant(plant))
+    for plant in (
+        "flexinol_90c",
+        "flexinol_90c_plus10k",
+        "flexinol_90c_thin",
+        "flexinol_90c_thermal10",
+    )
 }
 ORACLE_FACTOR = 2.5
 ORACLE_SLACK = 0.0005
