@@ -809,8 +809,9 @@ impl Mpc {
     /// there, the end of the reachable range on that side. Then the steady current holding
     /// the wire at `T*`, clipped to the bounds. When the setpoint is held over the horizon and
     /// the output at the last target `x.t_hold`, or else at `t`, is already within
-    /// [`MpcSettings::hold_band`] of `y_target`, `T*` is that temperature. `(NaN, NaN)` if there is no setpoint, `t` is not finite, `r` is not finite
-    /// and positive, or the model or the reachable range is not finite where it is evaluated.
+    /// [`MpcSettings::hold_band`] of `y_target`, `T*` is that temperature. `(NaN, NaN)` if
+    /// there is no setpoint, `t` is not finite, `r` is not finite and positive, or the model
+    /// or the reachable range is not finite where it is evaluated.
     ///
     /// One side only, because the other can hold a root no wire has: wiping out a minor loop
     /// jumps the NPM's output back to the outer branch (up to ~1.5e-3 strain), so a few kelvin
