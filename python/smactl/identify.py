@@ -1271,8 +1271,13 @@ _NO_CUT = '{"temperature_limit_c": 1e6, "temperature_resume_c": 9e5}'
 #: Controller settings the check is predicted with (`check_rms`): the default ones, the
 #: strain-driven temperature correction and convection multiplier included, as in operation
 #: (a purely open-loop prediction chose 8 J/g on `flexinol_90c`, where closed loop is best near
-#: 16-24; this one chooses 16.1, and 0 on a wire without latent heat).
-CHECK_SETTINGS = _core.controller_settings("default", _NO_CUT)
+#: 16-24; this one chooses 16.1, and 0 on a wire without latent heat), but the temperature
+#: correction at 0.02 per sample (up to 0.5 K) instead of the controller's 0.2 (2 K): the check
+#: judges the thermal model, and the stronger correction hides much of a wrong latent heat (on
+#: a wire without any, the best wrong candidate's check RMS 1.17 x the right one's, not 1.7 x).
+CHECK_SETTINGS = _core.controller_settings(
+    "default", '{"temperature_gain": 0.02, "temperature_step_max_c": 0.5, ' + _NO_CUT[1:]
+)
 
 #: Controller settings of `open_loop_run`: the thermal model (with latent heat) and the
 #: offline NPM only, no correction from the measured strain.

@@ -160,9 +160,13 @@ impl Default for ControllerSettings {
             adapt: true,
             bias_gain: 0.05,
             bias_max: 0.01,
-            temperature_gain: 0.02,
+            // 0.2 per sample, up to 2 K: on a thin wire (0.1-0.14 mm, m c_p / (h A) near
+            // 1.5-3 s) the cooling fluctuations under the disturbed sine move the wire's
+            // temperature faster than 0.02 (up to 0.5 K) could follow, and the PID was ahead
+            // there (3 of 128 random-wire cases); with 0.2 none is, presets x0.99 (docs/mpc.md).
+            temperature_gain: 0.2,
             temperature_slope_min: 2e-4,
-            temperature_step_max_c: 0.5,
+            temperature_step_max_c: 2.0,
             // 0.01/K: every closed-loop experiment on the four simulated wires has the ANPMPC
             // ahead of the PID (tests/test_experiments.py); at 0.005 the thin wire's disturbed
             // sine is not (0.00157 against 0.00144), at 0.05 the 0.1 Hz sines lose 30 %.
