@@ -17,6 +17,7 @@ Thresholds, and why (measured values in docs/mpc.md, "Closed loop on the simulat
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -123,3 +124,25 @@ def test_the_mpc_is_given_the_reference_ahead(wire_runs) -> None:
     assert all(len(p) == 6 for p in pv), plant
     firsts = np.array([p[0] for p in pv[:-1]])
     np.testing.assert_allclose(firsts, sp[1:], rtol=0, atol=1e-12)
+
+
+def test_the_open_loop_run_has_no_strain_in_its_temperature(tmp_path: Path) -> None:
+    """The open-loop run's NPM figure is the model's alone: its controller runs without the
+    strain-driven temperature correction and convection multiplier (`OPEN_LOOP_PATCH`) unless
+    the settings ask for them, and the log records the settings it ran with."""
+    from smactl.replay import open_log
+
+    model = identify.load_default_model()
+    runs = {}
+    for label, patch in (("plain", None), ("corrected", '{"temperature_gain": 0.2}')):
+        res = experiments.run(
+            "open-loop-random", "none", model, tmp_path / f"{label}.mcap", settings_json=patch
+        )
+        runs[label] = open_log(res.path)
+    plain = json.loads(runs["plain"].attachments["controller.json"])
+    corrected = json.loads(runs["corrected"].attachments["controller.json"])
+    assert plain["temperature_gain"] == 0.0 and plain["convection_gain"] == 0.0
+    assert corrected["temperature_gain"] == 0.2 and corrected["convection_gain"] == 0.0
+    t_plain = runs["plain"].actuator().state["temperature_c"]
+    t_corr = runs["corrected"].actuator().state["temperature_c"]
+    assert np.max(np.abs(t_plain - t_corr)) > 0.5  # the correction would have moved it

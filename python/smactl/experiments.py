@@ -30,6 +30,10 @@ TS = 0.03
 CLOSED_LOOP = ("steps", "sine-0.05hz", "sine-0.1hz", "sine-0.05hz-disturbed")
 OPEN_LOOP = ("open-loop-random",)
 EXPERIMENTS = OPEN_LOOP + CLOSED_LOOP
+#: Settings of the open-loop runs under any patch: no temperature correction or convection
+#: learning from the measured strain, so the NPM runs on the thermal model's estimate alone (the
+#: ANPM still adapts to the strain: "one step ahead with strain feedback").
+OPEN_LOOP_PATCH = {"temperature_gain": 0.0, "convection_gain": 0.0}
 #: Controller names as they appear in log file names, and the controller mode each runs.
 CONTROLLERS = {"anpmpc": "mpc", "pid": "pid"}
 #: The physical floor: a minimum-time bang-bang controller that reads the simulated wire's true
@@ -238,8 +242,12 @@ def run(
     allows, logging to `out` (MCAP). `controller` is `anpmpc`, `pid`, `oracle` (the physical
     floor, see `ORACLE`) or `none` (open loop). The currents stay in `i_range` (default: the
     range the model was identified over, else the controller preset's limits), which becomes
-    the controller's `u_min_a` / `u_max_a` unless `settings_json` sets them."""
-    settings_json = _with_range(settings_json, i_range or identified_range(model))
+    the controller's `u_min_a` / `u_max_a` unless `settings_json` sets them. In open loop the
+    strain-driven temperature correction and convection multiplier are off unless
+    `settings_json` sets them (`OPEN_LOOP_PATCH`): the NPM's figure is then the model's alone,
+    with no measured strain in it, as the thesis's open-loop figure is."""
+    defaults = dict(OPEN_LOOP_PATCH) if name in OPEN_LOOP else {}
+    settings_json = _with_range(settings_json, i_range or identified_range(model), defaults)
     settings = json.loads(_core.controller_settings(preset, settings_json))
     lo_a, hi_a = settings["u_min_a"], settings["u_max_a"]
     exp = define(name, lo_a, hi_a, seed=seed)
@@ -321,14 +329,22 @@ def run(
     )
 
 
-def _with_range(settings_json: str | None, i_range: tuple[float, float] | None) -> str | None:
-    """The settings patch with `u_min_a` / `u_max_a` from `i_range` where it does not set them."""
-    if i_range is None:
+def _with_range(
+    settings_json: str | None,
+    i_range: tuple[float, float] | None,
+    defaults: Mapping[str, Any] | None = None,
+) -> str | None:
+    """The settings patch with `u_min_a` / `u_max_a` from `i_range`, and `defaults`, where it
+    does not set them."""
+    extra = dict(defaults or {})
+    if i_range is not None:
+        extra |= {"u_min_a": i_range[0], "u_max_a": i_range[1]}
+    if not extra:
         return settings_json
     patch = json.loads(settings_json) if settings_json else {}
     if not isinstance(patch, dict):
         raise ValueError(f"controller settings: expected a JSON object, got {settings_json!r}")
-    return json.dumps({"u_min_a": i_range[0], "u_max_a": i_range[1], **patch})
+    return json.dumps({**extra, **patch})
 
 
 def log_name(experiment: str, controller: str) -> str:

@@ -710,9 +710,11 @@ def write_report(out_dir: PathLike, sections: ReportSections) -> Path:
         "## Summary\n\nsmactl's numbers are computed from the logs, against the true strain "
         "of the simulated plant when logged (else the measured strain); the thesis's were "
         "measured on its bench (Srivastava 2016). [model] rows are the NPM/ANPM "
-        "predictions of the open-loop run; the ANPM's are one step ahead, made before the "
-        "sample they predict is used to adapt (the thesis compared its ANPM output with the "
-        "measured strain)."
+        "predictions of the open-loop run (in `smactl demo`'s, on the thermal model's "
+        "temperature estimate alone, with no correction from the measured strain); the "
+        "ANPM's are one step ahead, made "
+        "before the sample they predict is used to adapt (the thesis compared its ANPM output "
+        "with the measured strain)."
         + (_ORACLE_NOTE if "oracle" in _controllers(sections.experiments) else "")
         + "\n\n"
         + _table(header, rows),
