@@ -124,6 +124,13 @@ pub struct ControllerSettings {
     pub temperature_slope_min: f64,
     /// Largest correction per sample, K.
     pub temperature_step_max_c: f64,
+    /// Gain of the temperature correction while the setpoint is held over the MPC's horizon
+    /// (missing or null: `temperature_gain`). A hold sits still on a slope, where each sample's
+    /// noise moves the estimate by up to `gain * noise / (2 s0)`; a strong gain there dithers
+    /// the estimate and the held wire cycles thermally, while a moving reference needs it to
+    /// follow cooling changes on fast wires.
+    #[serde(default)]
+    pub temperature_gain_held: Option<f64>,
     /// Gain of the on-line convection multiplier per kelvin of temperature correction (0:
     /// off). A correction that keeps pulling the estimate one way says the heat balance is
     /// off (the tube removed, a draught, a thinner wire): the multiplier on `h0` and `h2`
@@ -163,10 +170,13 @@ impl Default for ControllerSettings {
             // 0.2 per sample, up to 2 K: on a thin wire (0.1-0.14 mm, m c_p / (h A) near
             // 1.5-3 s) the cooling fluctuations under the disturbed sine move the wire's
             // temperature faster than 0.02 (up to 0.5 K) could follow, and the PID was ahead
-            // there (3 of 128 random-wire cases); with 0.2 none is, presets x0.99 (docs/mpc.md).
+            // there (3 of 128 random-wire cases). At held setpoints 0.02: at 0.2 a settled
+            // hold on `flexinol_90c` turned into a thermal cycle (83-96 C, 0.15-0.5 A) where
+            // it had been still to 0.01 K (docs/mpc.md).
             temperature_gain: 0.2,
             temperature_slope_min: 2e-4,
             temperature_step_max_c: 2.0,
+            temperature_gain_held: Some(0.02),
             // 0.01/K: every closed-loop experiment on the four simulated wires has the ANPMPC
             // ahead of the PID (tests/test_experiments.py); at 0.005 the thin wire's disturbed
             // sine is not (0.00157 against 0.00144), at 0.05 the 0.1 Hz sines lose 30 %.
@@ -213,6 +223,7 @@ impl ControllerSettings {
         Self {
             bias_gain: 0.0,
             temperature_gain: 0.0,
+            temperature_gain_held: None,
             convection_gain: 0.0,
             mpc: MpcSettings::thesis(),
             ekf: EkfSettings::thesis(),
@@ -297,14 +308,22 @@ impl ControllerSettings {
                 self.bias_gain, self.bias_max
             )));
         }
+        let held_ok = self
+            .temperature_gain_held
+            .is_none_or(|g| g.is_finite() && g >= 0.0);
         if self.temperature_gain < 0.0
+            || !held_ok
             || self.temperature_slope_min <= 0.0
             || self.temperature_step_max_c < 0.0
         {
             return Err(Error::InvalidInput(format!(
-                "controller: need temperature_gain >= 0, temperature_slope_min > 0 and \
-                 temperature_step_max_c >= 0, got {}, {} and {}",
-                self.temperature_gain, self.temperature_slope_min, self.temperature_step_max_c
+                "controller: need temperature_gain >= 0, temperature_gain_held >= 0 (or \
+                 null), temperature_slope_min > 0 and temperature_step_max_c >= 0, got {}, \
+                 {:?}, {} and {}",
+                self.temperature_gain,
+                self.temperature_gain_held,
+                self.temperature_slope_min,
+                self.temperature_step_max_c
             )));
         }
         if self.convection_gain < 0.0 || self.convection_range < 1.0 || self.convection_tau_s < 0.0
@@ -693,7 +712,18 @@ impl Controller {
         }
 
         // 3b. Temperature correction from the offline model's error where it has a slope.
-        if sample_ok && cfg.temperature_gain > 0.0 {
+        let n2 = self.mpc.settings().n2;
+        let held = x.setpoint.is_finite()
+            && x.preview
+                .as_slice()
+                .iter()
+                .take(n2)
+                .all(|v| *v == x.setpoint);
+        let gain = match (held, cfg.temperature_gain_held) {
+            (true, Some(g)) => g,
+            _ => cfg.temperature_gain,
+        };
+        if sample_ok && gain > 0.0 {
             let off = s.anpm.offline();
             let (y_off, slope) = off.output_slope(&off.active(&s.memory_offline), t);
             // A slope against the wire's direction is a fitting artefact (a curve's local
@@ -706,7 +736,7 @@ impl Controller {
             };
             let e = x.strain - y_off;
             let s0 = cfg.temperature_slope_min;
-            let dt = cfg.temperature_gain * e * slope / (slope * slope + s0 * s0);
+            let dt = gain * e * slope / (slope * slope + s0 * s0);
             let lim = cfg.temperature_step_max_c;
             if dt.is_finite() {
                 let dt = dt.clamp(-lim, lim);
@@ -969,6 +999,53 @@ mod tests {
             d.step(&x);
             assert!(d.state.t_hold.is_nan(), "{mode:?}");
         }
+    }
+
+    /// Estimates of a closed loop on a wire that cools 1.3 x faster than the model (so the
+    /// temperature correction has work), the setpoint held or moving over the horizon.
+    fn estimates(settings: ControllerSettings, moving: bool) -> Vec<f64> {
+        let mut c = Controller::new(&model(), settings).unwrap();
+        let mut plant = ModelPlant(ExampleWire::new(1.3, 0.0, 0));
+        let (mut u, mut t) = (0.0, Vec::new());
+        for k in 0..3000 {
+            let sp = if k < 1500 { 0.03 } else { 0.02 };
+            let mut x = input(plant.step(u), sp);
+            if moving {
+                x.preview = Preview::from_slice(&[sp + 1e-4; 6]);
+            }
+            u = c.step(&x).command_a;
+            t.push(c.temperature());
+        }
+        t
+    }
+
+    #[test]
+    fn a_held_setpoint_takes_the_held_temperature_gain() {
+        let d = ControllerSettings::default();
+        let strong = ControllerSettings {
+            temperature_gain_held: None,
+            ..d
+        };
+        let weak = ControllerSettings {
+            temperature_gain: 0.02,
+            temperature_gain_held: None,
+            ..d
+        };
+        assert_eq!(d.temperature_gain_held, Some(0.02));
+        // Held: the default corrects exactly as a controller at 0.02 throughout ...
+        let held = estimates(d, false);
+        assert_eq!(held, estimates(weak, false));
+        assert_ne!(held, estimates(strong, false), "the correction never acted");
+        // ... moving: exactly as one at 0.2 throughout.
+        assert_eq!(estimates(d, true), estimates(strong, true));
+        // Null in JSON falls back to temperature_gain; a negative gain is refused by name.
+        let s = ControllerSettings::from_json_over(&d, r#"{"temperature_gain_held": null}"#);
+        assert_eq!(s.unwrap().temperature_gain_held, None);
+        let bad = ControllerSettings::from_json_over(&d, r#"{"temperature_gain_held": -1}"#);
+        assert!(bad
+            .unwrap_err()
+            .to_string()
+            .contains("temperature_gain_held"));
     }
 
     #[test]
