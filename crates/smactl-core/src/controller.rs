@@ -310,7 +310,7 @@ impl ControllerSettings {
         }
         let held_ok = self
             .temperature_gain_held
-            .is_none_or(|g| g.is_finite() && g >= 0.0);
+            .map_or(true, |g| g.is_finite() && g >= 0.0);
         if self.temperature_gain < 0.0
             || !held_ok
             || self.temperature_slope_min <= 0.0
