@@ -712,13 +712,8 @@ impl Controller {
         }
 
         // 3b. Temperature correction from the offline model's error where it has a slope.
-        let n2 = self.mpc.settings().n2;
-        let held = x.setpoint.is_finite()
-            && x.preview
-                .as_slice()
-                .iter()
-                .take(n2)
-                .all(|v| *v == x.setpoint);
+        let (sp, n_sp) = setpoints(x);
+        let held = Mpc::held(&sp[..n_sp], self.mpc.settings().n2);
         let gain = match (held, cfg.temperature_gain_held) {
             (true, Some(g)) => g,
             _ => cfg.temperature_gain,
@@ -781,7 +776,7 @@ impl Controller {
         } else if !sample_ok && s.mode != Mode::OpenLoop {
             Fault::SensorInvalid
         } else {
-            self.command(x, t, r, &mut out)
+            self.command(x, t, r, (&sp[..n_sp], held), &mut out)
         };
         out.fault = fault;
         if fault != Fault::None {
@@ -794,7 +789,15 @@ impl Controller {
     }
 
     /// Chooses u(k) in the current mode; returns the fault, if any.
-    fn command(&mut self, x: &StepInput, t: f64, r: f64, out: &mut StepOutput) -> Fault {
+    /// `setpoints`: the MPC's (see [`setpoints`]) and whether they are held over its horizon.
+    fn command(
+        &mut self,
+        x: &StepInput,
+        t: f64,
+        r: f64,
+        (setpoints, held): (&[f64], bool),
+        out: &mut StepOutput,
+    ) -> Fault {
         let s = &mut self.state;
         let (lo, hi) = (s.settings.u_min_a, s.settings.u_max_a);
         // Only an MPC step that aims at a held setpoint leaves a target to hold on to.
@@ -814,10 +817,6 @@ impl Controller {
                 Fault::None
             }
             Mode::Mpc => {
-                let pv = x.preview.as_slice();
-                let mut sp = [x.setpoint; PREVIEW_MAX + 1];
-                sp[1..=pv.len()].copy_from_slice(pv);
-                let setpoints = &sp[..=pv.len()];
                 let input = MpcInput {
                     t,
                     memory: &s.memory,
@@ -829,11 +828,7 @@ impl Controller {
                 };
                 let thermal = s.thermal.with_convection_scale(s.h_scale);
                 let sol = self.mpc.solve(s.anpm.npm(), &thermal, &input);
-                s.t_hold = if Mpc::held(setpoints, self.mpc.settings().n2) {
-                    sol.t_target
-                } else {
-                    f64::NAN
-                };
+                s.t_hold = if held { sol.t_target } else { f64::NAN };
                 out.mpc_cost = sol.cost;
                 out.mpc_iterations = sol.iterations as u32;
                 if sol.status.is_fault() {
@@ -890,6 +885,15 @@ pub fn step_batch(
         *o = c.step(x);
     }
     Ok(())
+}
+
+/// The MPC's setpoints `y_d(k), y_d(k+1), ..`: the setpoint, then its preview; the array and
+/// how much of it is used.
+fn setpoints(x: &StepInput) -> ([f64; PREVIEW_MAX + 1], usize) {
+    let pv = x.preview.as_slice();
+    let mut sp = [x.setpoint; PREVIEW_MAX + 1];
+    sp[1..=pv.len()].copy_from_slice(pv);
+    (sp, pv.len() + 1)
 }
 
 #[cfg(test)]
