@@ -180,7 +180,9 @@ def test_sine_slew_and_current_in_closed_form() -> None:
 RATES = [("5 mA/s", 0.008), ("10 mA/s", 0.009), ("20 mA/s", 0.0085)]
 
 
-def prediction_run(n_each: int = 300) -> Messages:
+def prediction_run(n_each: int = 300, noise: float = 0.0, true: bool = True) -> Messages:
+    """Three windows of a slow strain; the measured strain is off by +-`noise` in a pattern
+    orthogonal to the ANPM's +-1e-4 over every 4 periods; `true`: log `strain_true`."""
     rows, msgs, k = [], [], 0
     for label, off in RATES:
         msgs.append(
@@ -200,8 +202,8 @@ def prediction_run(n_each: int = 300) -> Messages:
             rows.append(
                 {
                     "t": k * TS,
-                    "strain_true": y,
-                    "strain": y,
+                    "strain_true": y if true else None,
+                    "strain": y + noise * (-1) ** (k // 2),
                     "setpoint": None,
                     "strain_pred_offline": y + off,
                     "strain_pred": y + 1e-4 * (-1) ** k,
@@ -229,6 +231,22 @@ def test_prediction_windows_from_events_and_their_figures() -> None:
         assert m["anpm_rms"] == pytest.approx(1e-4, rel=1e-9)
     pooled = report.pooled_prediction(PredictionSection(run))
     assert pooled["npm_rms"] == pytest.approx(math.sqrt(np.mean([o**2 for _, o in RATES])))
+
+
+def test_against_the_measured_strain_the_noise_is_the_floor() -> None:
+    pooled = report.pooled_prediction(PredictionSection(_run(prediction_run(noise=4e-4), "x")))
+    assert pooled["anpm_rms"] == pytest.approx(1e-4, rel=1e-9)
+    assert pooled["measured_floor_rms"] == pytest.approx(4e-4, rel=1e-9)
+    assert pooled["anpm_rms_measured"] == pytest.approx(math.hypot(1e-4, 4e-4), rel=1e-9)
+    # A bench log (no true strain): the measured strain is the reference, no floor is known.
+    bench = report.pooled_prediction(PredictionSection(_run(prediction_run(true=False), "x")))
+    assert math.isnan(bench["measured_floor_rms"])
+    assert bench["anpm_rms_measured"] == bench["anpm_rms"] == pytest.approx(1e-4, rel=1e-9)
+    _, rows = report.summary_rows(
+        report.ReportSections(prediction=PredictionSection(_run(prediction_run(noise=4e-4), "x")))
+    )
+    floor = next(r for r in rows if r[0].startswith("floor of any prediction"))
+    assert floor[2] == "0.000400"
 
 
 # -- identification: curves from the log, networks from the attached model -------------------

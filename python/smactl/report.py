@@ -45,6 +45,7 @@ KINDS: tuple[str, ...] = ("identification", "prediction", "steps", "tracking")
 THESIS: dict[str, float] = {
     "npm_rms": 0.0085,  # NPM open loop, random input at 5/10/20 mA/s (Fig 2.13)
     "anpm_rms": 0.0001,  # ANPM one step ahead with strain feedback (Fig 2.14)
+    "anpm_rms_measured": 0.0001,  # the same figure: the thesis scored it against its camera
     "steps.rms": 0.0007,  # ANPMPC step references (Fig 2.21)
     "sine-0.05hz-disturbed.rms": 0.0012,  # ANPMPC 0.05 Hz sine, disturbed (Fig 2.24)
 }
@@ -54,7 +55,15 @@ _ORACLE_NOTE = (
     " figure near it is limited by the wire (heating and cooling rates), not by the controller;"
     " a thesis figure below it cannot be reached on this wire with these references."
 )
-_PRED_KEYS = ("npm_rms", "npm_max_error", "anpm_rms", "anpm_max_error", "corrected_rms")
+_PRED_KEYS = (
+    "npm_rms",
+    "npm_max_error",
+    "anpm_rms",
+    "anpm_max_error",
+    "corrected_rms",
+    "anpm_rms_measured",
+    "measured_floor_rms",
+)
 _THESIS_TEXT = {k: f"{v:g}" for k, v in THESIS.items()}  # as the thesis prints them
 
 
@@ -98,9 +107,15 @@ def _filled_resistance(a: ActuatorData, rows: Array) -> Array | None:
 def prediction_figures(a: ActuatorData) -> dict[str, float]:
     """NPM (open loop) and ANPM (one step ahead) errors against the reference, and the one-step
     prediction the MPC works with: the ANPM's plus the output correction of the sample before
-    (`bias` as logged then; nan for a log without it)."""
-    ref = _reference(a)
+    (`bias` as logged then; nan for a log without it).
+
+    Also the ANPM's error against the measured strain, as the thesis scored it, and the floor of
+    any prediction scored so: the measured strain's own error against `strain_true` (what a
+    predictor that knew the true strain would score; nan without `strain_true`). The sensor's
+    noise at the predicted sample is not known at the time of the prediction."""
+    ref, measured = _reference(a), a.state["strain"]
     npm, anpm = a.state["strain_pred_offline"], a.state["strain_pred"]
+    floor = analysis.rms_error(measured, ref) if a.reference_key() == "strain_true" else math.nan
     bias = a.control.get("bias")
     if bias is not None and len(bias) == len(anpm) and len(anpm):
         corrected = anpm + np.concatenate([[np.nan], bias[:-1]])
@@ -112,6 +127,8 @@ def prediction_figures(a: ActuatorData) -> dict[str, float]:
         "anpm_rms": analysis.rms_error(anpm, ref),
         "anpm_max_error": analysis.max_error(anpm, ref),
         "corrected_rms": analysis.rms_error(corrected, ref),
+        "anpm_rms_measured": analysis.rms_error(anpm, measured),
+        "measured_floor_rms": floor,
     }
 
 
@@ -395,6 +412,18 @@ _FORMATS: dict[str, tuple[str, str, float, str]] = {
         1.0,
         ".6f",
     ),
+    "anpm_rms_measured": (
+        "ANPM one step ahead against the measured strain (as the thesis scored it), RMS error",
+        "strain",
+        1.0,
+        ".6f",
+    ),
+    "measured_floor_rms": (
+        "floor of any prediction against the measured strain (the sensor's noise), RMS",
+        "strain",
+        1.0,
+        ".6f",
+    ),
     "samples": ("periods", "", 1.0, ".0f"),
     "duration_s": ("duration", "s", 1.0, ".1f"),
     "curves": ("curves", "", 1.0, ".0f"),
@@ -659,8 +688,22 @@ def _prediction_md(s: PredictionSection, d: Path) -> str:
         rows.append([w.label, *(fmt(k, m[k]) for k in _PRED_KEYS), fmt("samples", len(p))])
         figs.append(_prediction_window_figure(p, w, d))
     figs += _prediction_run_figures(a, d)
-    header = ["part", "NPM RMS", "NPM max", "ANPM RMS", "ANPM max", "ANPM + bias RMS", "periods"]
-    intro = f"## Open-loop prediction\n\nErrors in strain, against `{a.reference_key()}`."
+    header = [
+        "part",
+        "NPM RMS",
+        "NPM max",
+        "ANPM RMS",
+        "ANPM max",
+        "ANPM + bias RMS",
+        "ANPM RMS vs measured",
+        "floor vs measured",
+        "periods",
+    ]
+    intro = (
+        f"## Open-loop prediction\n\nErrors in strain, against `{a.reference_key()}`; the last "
+        "two against the measured strain (the thesis's comparison): the ANPM's, and the floor "
+        "of any one-step prediction there, the sensor's own noise."
+    )
     return f"{intro}\n\n{_table(header, rows)}\n\n{_md_figures(figs)}"
 
 
@@ -713,8 +756,10 @@ def write_report(out_dir: PathLike, sections: ReportSections) -> Path:
         "predictions of the open-loop run (in `smactl demo`'s, on the thermal model's "
         "temperature estimate alone, with no correction from the measured strain); the "
         "ANPM's are one step ahead, made "
-        "before the sample they predict is used to adapt (the thesis compared its ANPM output "
-        "with the measured strain)."
+        "before the sample they predict is used to adapt. The thesis compared its ANPM output "
+        "with its measured strain; scored that way here, no prediction can go below the "
+        "floor row, the measured strain's own error (the sensor's noise at the predicted "
+        "sample is not known when the prediction is made)."
         + (_ORACLE_NOTE if "oracle" in _controllers(sections.experiments) else "")
         + "\n\n"
         + _table(header, rows),
