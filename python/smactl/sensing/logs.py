@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -284,10 +284,15 @@ class SensingLog:
         return d
 
 
-def _messages(path: Path, topic: str) -> Iterator[dict[str, Any]]:
+def _messages(path: Path, topics: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+    """The decoded messages of each of `topics`, in one pass, in the order they were written
+    (one writer writes each topic in time order; sorting by log time costs more than the read)."""
+    out: dict[str, list[dict[str, Any]]] = {t: [] for t in topics}
     with path.open("rb") as f:
-        for _, _, msg in make_reader(f).iter_messages(topics=[topic]):
-            yield json.loads(msg.data)
+        reader = make_reader(f)
+        for _, channel, msg in reader.iter_messages(topics=list(topics), log_time_order=False):
+            out[channel.topic].append(json.loads(msg.data))
+    return out
 
 
 def _nan(v: Any) -> float:
@@ -331,7 +336,8 @@ def read_log(path: str | Path, sensor_id: str | None = None) -> SensingLog:
         attachments = {a.name: bytes(a.data) for a in reader.iter_attachments()}
     log = SensingLog(path, sensor_id, metadata, attachments)
     base = f"/sensor/{sensor_id}"
-    raw = list(_messages(path, f"{base}/raw"))
+    topics = _messages(path, [f"{base}/{name}" for name in ("raw", "stretch", "force")])
+    raw, st, fo = topics[f"{base}/raw"], topics[f"{base}/stretch"], topics[f"{base}/force"]
     if raw:
         log.raw = {
             "t": np.array([m["t"] for m in raw]),
@@ -344,7 +350,6 @@ def read_log(path: str | Path, sensor_id: str | None = None) -> SensingLog:
             "mass_kg": np.array([m.get("mass_kg", 0.0) for m in raw]),
             "settled": np.array([m.get("settled", True) for m in raw], dtype=bool),
         }
-    st = list(_messages(path, f"{base}/stretch"))
     if st:
         log.stretch = {
             "t": np.array([m["t"] for m in st]),
@@ -352,7 +357,6 @@ def read_log(path: str | Path, sensor_id: str | None = None) -> SensingLog:
             "resistance_ohm": np.array([m["resistance_ohm"] for m in st]),
             "cycle": np.array([m.get("cycle", 0) for m in st], dtype=np.int64),
         }
-    fo = list(_messages(path, f"{base}/force"))
     if fo and not raw and all("volts" in m for m in fo):
         log.from_daemon = True
         log.raw = {
