@@ -9,7 +9,10 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +75,41 @@ def run_demo(
         old.unlink()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    sensing_metrics: dict[str, Any] = {}
+    # The sensing campaign shares nothing with the wire: it runs beside it, on another core.
+    pool = ProcessPoolExecutor(1, mp_context=get_context("spawn")) if sensing else None
+    with pool or nullcontext():
+        shaft = pool.submit(_sensing, out / "sensing", seed) if pool else None
+        logs, runs, id_log, model_path = _wire(out, wire, seed, preset, progress, timings)
+        if shaft:
+            sensing_metrics, timings["sensing"] = shaft.result()
+    t3 = time.perf_counter()
+    report = write_report(out, _sections(id_log, runs, wire, seed, preset, sensing_metrics))
+    timings["report"] = time.perf_counter() - t3
+    timings["total"] = time.perf_counter() - t0
+    (out / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+    return DemoResult(out, report, model_path, logs, timings, sensing_metrics)
+
+
+def _sensing(out: Path, seed: int) -> tuple[dict[str, Any], float]:
+    """The sensing demo (`smactl.sensing.run_sensing_demo`) and how long it took, s."""
+    from smactl.sensing import run_sensing_demo
+
+    t = time.perf_counter()
+    metrics = run_sensing_demo(out, seed=seed)
+    return metrics, time.perf_counter() - t
+
+
+def _wire(
+    out: Path,
+    wire: PlantConfig,
+    seed: int,
+    preset: str,
+    progress: Progress | None,
+    timings: dict[str, float],
+) -> tuple[list[Path], list[tuple[str, str, Path]], Path, Path]:
+    """Identification, then every experiment with every controller; fills `timings`."""
+    t0 = time.perf_counter()
     model, id_log = _identify(out, wire, seed, progress)
     model_path = save_model(model, out / "model.json")
     timings["identification"] = time.perf_counter() - t0
@@ -93,19 +131,7 @@ def run_demo(
             timings[f"{name}--{ctrl}"] = time.perf_counter() - t1
             logs.append(path)
             runs.append((name, ctrl, path))
-    sensing_metrics: dict[str, Any] = {}
-    if sensing:
-        from smactl.sensing import run_sensing_demo
-
-        t2 = time.perf_counter()
-        sensing_metrics = run_sensing_demo(out / "sensing", seed=seed)
-        timings["sensing"] = time.perf_counter() - t2
-    t3 = time.perf_counter()
-    report = write_report(out, _sections(id_log, runs, wire, seed, preset, sensing_metrics))
-    timings["report"] = time.perf_counter() - t3
-    timings["total"] = time.perf_counter() - t0
-    (out / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
-    return DemoResult(out, report, model_path, logs, timings, sensing_metrics)
+    return logs, runs, id_log, model_path
 
 
 def _sections(
