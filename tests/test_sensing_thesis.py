@@ -3,6 +3,7 @@ shaft: the thesis's figures met at the simulated noise level, the warm-up drift 
 the thesis's and reduced at least tenfold by the compensation, from the logs it wrote."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -105,3 +106,20 @@ def test_outputs_are_real_files(demo):
         assert meta["run"]["experiment"] == "sensing-validation"
         names = {a.name for a in reader.iter_attachments()}
         assert names == {"shaft.json", "calibration.json"}
+
+
+def test_the_demo_report_carries_the_sensing_table_and_its_figures(demo, tmp_path):
+    from smactl import report
+    from smactl.demo import _sensing_md
+
+    out, m = demo
+    section = _sensing_md(m)
+    assert "| tip force RMS, 6 orientations | " in section and "| 32 mN |" in section
+    links = re.findall(r"!\[[^]]*\]\((sensing/[^)]+)\)", section)
+    assert len(links) == len(m["figures"]) > 0
+    # As `smactl demo` lays it out: the campaign in `sensing/` beside the report.
+    for link in links:
+        assert (out / link.removeprefix("sensing/")).is_file(), link
+    path = report.write_report(tmp_path, report.ReportSections(extra_md=[section]))
+    text = path.read_text()
+    assert text.index("## Summary") < text.index("## Nitinol force sensing")

@@ -157,11 +157,6 @@ def _sections(
     ]
     for name in experiments.EXPERIMENTS:
         notes.append(f"`{name}`: {experiments.define(name).notes}.")
-    if sensing_metrics:
-        notes.append(
-            "Nitinol force sensing (chapter 3): see `sensing/sensing-report.md`; "
-            "headline figures: " + _sensing_line(sensing_metrics)
-        )
     return ReportSections(
         title="smactl demo",
         intro="The simulated Flexinol wire identified, then controlled through the thesis's "
@@ -171,13 +166,17 @@ def _sections(
         prediction=prediction,
         experiments=closed,
         notes=notes,
+        extra_md=[_sensing_md(sensing_metrics)] if sensing_metrics else [],
     )
 
 
-def _sensing_line(m: dict[str, Any]) -> str:
-    summary = m.get("summary", {})
-    parts = [f"{k} = {v:.4g}" for k, v in summary.items() if isinstance(v, int | float)]
-    return ", ".join(parts) if parts else "n/a"
+def _sensing_md(m: dict[str, Any]) -> str:
+    """The sensing campaign's section (its figures in `sensing/`), from its metrics."""
+    from smactl.sensing import report as sensing_report
+
+    figs = {k: f"sensing/{v}" for k, v in m.get("figures", {}).items()}
+    text = sensing_report.markdown(m.get("summary", {}), figs)
+    return text.rstrip() + "\n\nThe campaign's logs and `sensing-report.md` are in `sensing/`."
 
 
 def tqdm_progress() -> Progress:

@@ -386,6 +386,8 @@ class ReportSections:
     experiments: Sequence[ExperimentRun] = ()
     loop_timing: bool = False  # draw each closed-loop run's loop lateness (hardware runs)
     notes: Sequence[str] = field(default_factory=list)
+    #: Further sections, markdown, after the summary (the demo's force sensing).
+    extra_md: Sequence[str] = ()
 
 
 # -- formatting ------------------------------------------------------------------------------
@@ -763,6 +765,7 @@ def write_report(out_dir: PathLike, sections: ReportSections) -> Path:
         + (_ORACLE_NOTE if "oracle" in _controllers(sections.experiments) else "")
         + "\n\n"
         + _table(header, rows),
+        *sections.extra_md,
     ]
     if sections.identification:
         parts.append(_identification_md(sections.identification, d))
