@@ -11,7 +11,9 @@ ANPMPC, the PID and the oracle floor, and print the RMS against `strain_true` fr
 from `random_wire(K)`, K = first .. first + N - 1: wires that are not in this repository,
 for the pipeline as a user with another wire runs it. `--seeds` runs every experiment with
 each plant seed (its noise and disturbances; the identification keeps seed 1) and prints the
-means. A second table has the steps' current slew, mean settling time and settled RMS. The
+means. A run in parts (the steps' staircase and jumps) has a row per part too, not counted in
+the summary line. A second table has the steps' current slew, mean settling time and settled
+RMS. The
 numbers in docs/mpc.md ("Closed loop on the simulated wires", "Wires not in this repository")
 come from this script.
 """
@@ -30,7 +32,7 @@ import numpy as np
 
 from smactl import _core, experiments, identify
 from smactl.daq.sim import PlantConfig, load_plant
-from smactl.report import metrics_for_run
+from smactl.report import infer_kind, lead_in_s, metrics_for_run, windows_from_events
 from smactl.runlog import RunData
 
 CONTROLLERS = (*experiments.CONTROLLERS, experiments.ORACLE)
@@ -77,6 +79,19 @@ STEP_FIGURES = (
 Rows = list[tuple[str, list[float]]]
 
 
+def part_rms(run: RunData) -> dict[str, float]:
+    """RMS of each part of a run marked by `segment` events (the steps' staircase and jumps),
+    its lead-in left out; empty for a run in one part."""
+    windows = windows_from_events(run)
+    if len(windows) < 2:
+        return {}
+    kind = infer_kind(run)
+    return {
+        w.label: metrics_for_run(run, None, kind, (max(w.t_start, lead_in_s(run)), w.t_end))["rms"]
+        for w in windows
+    }
+
+
 def run_wire(
     job: tuple[str, PlantConfig, Path, str | None, tuple[int, ...]],
 ) -> tuple[tuple[float, float], Rows, Rows]:
@@ -89,6 +104,7 @@ def run_wire(
     rows, steps = [], []
     for name in experiments.CLOSED_LOOP:
         figs = {ctrl: [] for ctrl in CONTROLLERS}
+        parts: dict[str, dict[str, list[float]]] = {}
         for ctrl in CONTROLLERS:
             for seed in seeds:
                 path = out / label / f"{seed}" / experiments.log_name(name, ctrl)
@@ -98,8 +114,13 @@ def run_wire(
                 experiments.run(
                     name, ctrl, ident.model, path, plant=wire, seed=seed, settings_json=patch
                 )
-                figs[ctrl].append(metrics_for_run(RunData.from_mcap(path)))
+                run = RunData.from_mcap(path)
+                figs[ctrl].append(metrics_for_run(run))
+                for part, rms in part_rms(run).items():
+                    parts.setdefault(part, {c: [] for c in CONTROLLERS})[ctrl].append(rms)
         rows.append((name, [float(np.mean([f["rms"] for f in figs[c]])) for c in CONTROLLERS]))
+        for part, by_ctrl in parts.items():
+            rows.append((f"{name}, {part}", [float(np.mean(by_ctrl[c])) for c in CONTROLLERS]))
         if name == "steps":
             steps = [
                 (key, [float(np.nanmean([f[key] for f in figs[c]])) for c in CONTROLLERS[:2]])
@@ -133,8 +154,9 @@ def main() -> None:
             step_rows.append((label, steps))
             for name, (mpc, pid, oracle) in rows:
                 mark = "" if mpc < pid else " **PID ahead**"
-                ahead += mpc < pid
-                ratios.append(math.log(mpc / oracle))
+                if name in experiments.CLOSED_LOOP:  # a run's parts are not counted again
+                    ahead += mpc < pid
+                    ratios.append(math.log(mpc / oracle))
                 print(
                     f"| {label} | {lo * 1e3:.0f}-{hi * 1e3:.0f} mA | {name} | {mpc:.5f}{mark} "
                     f"| {pid:.5f} | {oracle:.5f} |"

@@ -18,12 +18,14 @@ Thresholds, and why (measured values in docs/mpc.md, "Closed loop on the simulat
 from __future__ import annotations
 
 import json
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from smactl import experiments, identify
+from smactl import _core, experiments, identify
 from smactl.report import metrics_for_run
 from smactl.runlog import RunData
 
@@ -48,19 +50,24 @@ def _identified(plant: str, lo: float, hi: float):
     return identify.identify_simulated(plant, 1, s, actuator=experiments.ACTUATOR).model
 
 
+def _run(job: tuple[str, str, str, Path, str]) -> None:
+    name, ctrl, model_json, path, plant = job
+    experiments.run(name, ctrl, _core.Model.from_json(model_json), path, plant=plant)
+
+
 @pytest.fixture(scope="module", params=list(WIRES))
 def wire_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
     plant = request.param
     lo, hi = WIRES[plant]
-    model = _identified(plant, lo, hi)
+    model = _identified(plant, lo, hi).to_json()
     out = tmp_path_factory.mktemp(plant)
-    runs: dict[tuple[str, str], RunData] = {}
-    for name in experiments.CLOSED_LOOP:
-        for ctrl in (*experiments.CONTROLLERS, experiments.ORACLE):
-            path = Path(out) / experiments.log_name(name, ctrl)
-            # The currents: the range the model was identified over (checked below).
-            experiments.run(name, ctrl, model, path, plant=plant)
-            runs[(name, ctrl)] = RunData.from_mcap(path)
+    keys = [(n, c) for n in experiments.CLOSED_LOOP for c in (*experiments.CONTROLLERS, "oracle")]
+    # The currents: the range the model was identified over (checked below). Two at a time:
+    # the runs share nothing but the model.
+    jobs = [(n, c, model, Path(out) / experiments.log_name(n, c), plant) for n, c in keys]
+    with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
+        list(pool.map(_run, jobs))
+    runs = {key: RunData.from_mcap(job[3]) for key, job in zip(keys, jobs, strict=True)}
     return plant, (lo, hi), runs
 
 
@@ -93,8 +100,6 @@ def test_the_disturbed_reference_is_within_reach() -> None:
     plant held at u_max with the experiment's cooling factor ends hotter (shorter) than the
     sine's hot end, on the demo's identified range. At the plant's TUBE_REMOVED_FACTOR (x1.6) it
     is not, which is why the experiment uses x1.2 (docs/mpc.md)."""
-    from smactl import _core
-
     exp = experiments.define("sine-0.05hz-disturbed")
     factor = exp.cooling[0][1]
     model = _core.Model.from_json(

@@ -459,6 +459,31 @@ def test_report_from_mcap_files_equals_report_from_messages(
     assert "**no**" not in b
 
 
+def test_a_run_in_parts_gets_rows_per_part_and_the_thesis_beside_its_part() -> None:
+    split = (LEVELS[0][1] + LEVELS[1][1]) * TS  # the third level starts the second part
+    marks = [
+        ("/events", {"t": t, "level": "info", "code": "segment", "message": m, "actuator": "wire"})
+        for t, m in ((0.0, "staircase"), (split, "jumps"))
+    ]
+    run = _run(marks + steps_run(0.5, 0.3, 4.0), "steps")
+    _, rows = report.summary_rows(
+        report.ReportSections(experiments=[ExperimentRun("steps", "anpmpc", run, "wire")])
+    )
+    table = {r[0]: r[1:] for r in rows}
+    a = run.actuator("wire")
+    for part, keep in (("staircase", a.t < split), ("jumps", a.t >= split)):
+        err = (a.state["strain_true"] - a.state["setpoint"])[keep]
+        got = table[report.label("rms", f"steps, {part}")]
+        assert got == [
+            "0.0007" if part == "staircase" else "—",
+            fmt("rms", np.sqrt(np.mean(err**2))),
+            "—",  # the PID column, with no PID run
+        ]
+        assert report.label("settled_rms", f"steps, {part}") in table
+    # The whole run keeps its rows, without the thesis's figure (it is the staircase's).
+    assert table["steps: RMS error (strain)"][0] == "—"
+
+
 def test_report_flags_a_cut_log(tmp_path: Path) -> None:
     msgs = steps_run(0.5, 0.3, 4.0)
     path = write_mcap(tmp_path / "steps--anpmpc.mcap", msgs, {"run": {"experiment": "steps"}})

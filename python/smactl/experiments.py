@@ -61,11 +61,24 @@ class Experiment:
     segments: tuple[tuple[float, str], ...] = ()
 
 
-def _piecewise(levels: list[float], hold_s: float) -> Callable[[float], float]:
+def _piecewise(levels: Sequence[tuple[float, float]]) -> Callable[[float], float]:
+    """Each `(level, hold_s)` in turn; the last level after the end."""
+    ends = np.cumsum([hold for _, hold in levels])
+    values = [level for level, _ in levels]
+
     def f(t: float) -> float:
-        return levels[min(int(t // hold_s), len(levels) - 1)]
+        return values[min(int(np.searchsorted(ends, t, side="right")), len(values) - 1)]
 
     return f
+
+
+#: The steps: a staircase over the whole range and back in 10 % steps, held 40 s each (the
+#: thesis's "step references over the entire range of operation", section 2.9, the run its RMS
+#: is compared with), then jumps across the range both ways (30-80 % of it), 25 s each.
+STAIRCASE = (*(k / 10 for k in range(1, 10)), *(k / 10 for k in range(8, 0, -1)))
+STAIR_HOLD_S = 40.0
+JUMPS = (0.5, 0.2, 0.8, 0.35, 0.65, 0.1, 0.9, 0.5)
+JUMP_HOLD_S = 25.0
 
 
 def _sine(offset: float, amplitude: float, hz: float, lead_in: float) -> Callable[[float], float]:
@@ -129,17 +142,20 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             notes="random currents at 5, 10 and 20 mA/s, about 150 s each",
         )
     if name == "steps":
-        levels = [0.5, 0.2, 0.8, 0.35, 0.65, 0.1, 0.9, 0.5]
+        levels = [(v, STAIR_HOLD_S) for v in STAIRCASE] + [(v, JUMP_HOLD_S) for v in JUMPS]
+        jumps_at = STAIR_HOLD_S * len(STAIRCASE)
         return Experiment(
             name,
-            25.0 * len(levels),
-            _piecewise(levels, 25.0),
+            sum(hold for _, hold in levels),
+            _piecewise(levels),
             steps=True,
             # The first 10 s are the wire reaching the first level from cold, as in the sines:
             # a start-up, not a step response.
             lead_in_s=10.0,
-            notes="steps across the range in both directions, 25 s each (the first 10 s, the "
-            "start from cold, left out)",
+            segments=((10.0, "staircase"), (jumps_at, "jumps")),
+            notes=f"a staircase over the range and back in 10 % steps, {STAIR_HOLD_S:g} s "
+            f"each, then jumps across the range both ways, {JUMP_HOLD_S:g} s each (the first "
+            "10 s, the start from cold, left out)",
         )
     if name == "sine-0.05hz":
         return Experiment(

@@ -46,7 +46,8 @@ THESIS: dict[str, float] = {
     "npm_rms": 0.0085,  # NPM open loop, random input at 5/10/20 mA/s (Fig 2.13)
     "anpm_rms": 0.0001,  # ANPM one step ahead with strain feedback (Fig 2.14)
     "anpm_rms_measured": 0.0001,  # the same figure: the thesis scored it against its camera
-    "steps.rms": 0.0007,  # ANPMPC step references (Fig 2.21)
+    "steps.rms": 0.0007,  # ANPMPC step references over the entire range (Fig 2.21)
+    "steps.staircase.rms": 0.0007,  # the same, beside the staircase when a run has one
     "sine-0.05hz-disturbed.rms": 0.0012,  # ANPMPC 0.05 Hz sine, disturbed (Fig 2.24)
 }
 _ORACLE_NOTE = (
@@ -335,7 +336,7 @@ def windows_from_events(run: RunData, code: str = "segment") -> list[Window]:
         if e.get("code") == code and isinstance(e.get("t"), int | float)
     ]
     marks.sort(key=lambda m: m[0])
-    ends = [m[0] for m in marks[1:]] + [math.inf]
+    ends = [m[0] for m in marks[1:]] + [math.inf] if marks else []
     return [Window(label, t0, t1) for (t0, label), t1 in zip(marks, ends, strict=True)]
 
 
@@ -506,13 +507,40 @@ def summary_rows(sections: ReportSections) -> tuple[list[str], list[list[str]]]:
         (e.experiment, e.controller.lower()): _experiment_metrics(e) for e in sections.experiments
     }
     for exp in _experiment_order(sections.experiments):
+        runs = [e for e in sections.experiments if e.experiment == exp]
+        parts = [w.label for w in windows_from_events(runs[0].run)]
         keys = ["rms", "max_error"] + (list(_STEP_KEYS) if exp == "steps" else [])
         for key in [*keys, *_EFFORT_KEYS]:
             vals = [
                 fmt(key, results[(exp, c)][key]) if (exp, c) in results else DASH for c in ctrls
             ]
-            rows.append([label(key, exp), _THESIS_TEXT.get(f"{exp}.{key}", DASH), *vals])
+            # A thesis figure given for one of the run's parts is shown there only.
+            moved = any(f"{exp}.{part}.{key}" in THESIS for part in parts)
+            thesis = DASH if moved else _THESIS_TEXT.get(f"{exp}.{key}", DASH)
+            rows.append([label(key, exp), thesis, *vals])
+        rows += _part_rows(exp, runs, ctrls)
     return header, rows
+
+
+def _part_rows(exp: str, runs: Sequence[ExperimentRun], ctrls: Sequence[str]) -> list[list[str]]:
+    """Rows for each part of a run marked by `segment` events (the steps' staircase and
+    jumps): its RMS error, and for steps its settled RMS, per controller."""
+    by_ctrl = {e.controller.lower(): e for e in runs}
+    windows = windows_from_events(runs[0].run)
+    if len(windows) < 2:
+        return []
+    kind = "steps" if exp == "steps" else "tracking"
+    rows = []
+    for w in windows:
+        figs = {}
+        for c, e in by_ctrl.items():
+            start = max(w.t_start, lead_in_s(e.run))
+            figs[c] = metrics_for_run(e.run, e.actuator, kind, window=(start, w.t_end))
+        for key in ("rms", "settled_rms") if kind == "steps" else ("rms",):
+            vals = [fmt(key, figs[c][key]) if c in figs else DASH for c in ctrls]
+            thesis = _THESIS_TEXT.get(f"{exp}.{w.label}.{key}", DASH)
+            rows.append([label(key, f"{exp}, {w.label}"), thesis, *vals])
+    return rows
 
 
 # -- drawing ---------------------------------------------------------------------------------
