@@ -2,8 +2,11 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+import smactl as smactl_pkg
 
 COMMANDS = [
     "run",
@@ -47,3 +50,15 @@ def test_sim_with_a_missing_model_is_one_clear_line(tmp_path):
     assert out.returncode == 2
     assert out.stderr.strip().startswith("smactl: error:") and "nope.json" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_sim_duration_cuts_the_run_and_refuses_a_bad_one(tmp_path):
+    from smactl.runlog import RunData
+
+    model = str(Path(smactl_pkg.__file__).parent / "data" / "default_model.json")
+    log = tmp_path / "steps.mcap"
+    out = smactl("sim", "steps", "--model", model, "--duration", "3", "--quiet", "--out", str(log))
+    assert out.returncode == 0, out.stderr
+    assert len(RunData.from_mcap(log).actuator("wire")) == 100  # 3 s of 30 ms periods
+    bad = smactl("sim", "steps", "--model", model, "--duration", "-1", "--quiet")
+    assert bad.returncode == 2 and "--duration -1.0: must be a positive" in bad.stderr

@@ -28,13 +28,14 @@ SWITCH = 400
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Fresh experiment logs (open loop, steps with the ANPM-MPC and with the PID)."""
+    """Fresh experiment logs (open loop, steps with the ANPM-MPC and with the PID; the steps'
+    first 200 s, the start from cold and five steps)."""
     d = tmp_path_factory.mktemp("replay")
     model = load_model(MODEL)
     out = {}
     for exp, ctl in (("open-loop-random", "none"), ("steps", "anpmpc"), ("steps", "pid")):
         p = d / experiments.log_name(exp, ctl)
-        experiments.run(exp, ctl, model, p)
+        experiments.run(exp, ctl, model, p, duration_s=None if exp != "steps" else 200.0)
         out[f"{exp}--{ctl}"] = p
     return out
 

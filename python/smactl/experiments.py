@@ -251,6 +251,7 @@ def run(
     preset: str = "default",
     settings_json: str | None = None,
     i_range: tuple[float, float] | None = None,
+    duration_s: float | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     """Runs one experiment with one controller on a fresh simulated wire (`plant`: a preset
@@ -261,7 +262,10 @@ def run(
     the controller's `u_min_a` / `u_max_a` unless `settings_json` sets them. In open loop the
     strain-driven temperature correction and convection multiplier are off unless
     `settings_json` sets them (`OPEN_LOOP_PATCH`): the NPM's figure is then the model's alone,
-    with no measured strain in it, as the thesis's open-loop figure is."""
+    with no measured strain in it, as the thesis's open-loop figure is. `duration_s`: stop
+    earlier than the experiment's own length (the first seconds of it)."""
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration_s = {duration_s!r}: must be a positive number of seconds")
     defaults = dict(OPEN_LOOP_PATCH) if name in OPEN_LOOP else {}
     settings_json = _with_range(settings_json, i_range or identified_range(model), defaults)
     settings = json.loads(_core.controller_settings(preset, settings_json))
@@ -296,7 +300,7 @@ def run(
         LogAttachment("controller.json", json.dumps(settings).encode(), "application/json"),
     ]
     logger = McapLogger(out, run=meta, attachments=attachments, queue_size=1 << 16)
-    n = round(exp.duration_s / TS)
+    n = round(min(exp.duration_s, duration_s or math.inf) / TS)
     start = time.perf_counter()
     try:
         backend.open([ACTUATOR])

@@ -31,7 +31,10 @@ def _sim(args: argparse.Namespace) -> int:
         "none" if args.experiment in experiments.OPEN_LOOP else "anpmpc"
     )
     out = args.out or experiments.log_name(args.experiment, controller)
-    total = round(experiments.define(args.experiment).duration_s / experiments.TS)
+    length = experiments.define(args.experiment).duration_s
+    if args.duration is not None and not (args.duration > 0):
+        fail(f"--duration {args.duration!r}: must be a positive number of seconds")
+    total = round(min(length, args.duration or length) / experiments.TS)
     update, bar = progress_bar(total, f"{args.experiment} {controller}", not args.quiet)
     try:
         res = experiments.run(
@@ -43,6 +46,7 @@ def _sim(args: argparse.Namespace) -> int:
             seed=args.seed,
             preset=args.preset,
             settings_json=args.settings,
+            duration_s=args.duration,
             progress=update,
         )
     except (ValueError, FileExistsError) as e:
@@ -114,6 +118,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--settings", help='controller settings as a JSON patch, e.g. \'{"mpc": {"n2": 10}}\''
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="stop after S simulated seconds (default: the whole experiment; steps is 880 s)",
     )
     p.add_argument("--out", help="log file (default EXPERIMENT--CONTROLLER.mcap)")
     _common(p)
