@@ -484,6 +484,16 @@ def test_a_run_in_parts_gets_rows_per_part_and_the_thesis_beside_its_part() -> N
     assert table["steps: RMS error (strain)"][0] == "—"
 
 
+def test_figures_drawn_in_two_processes_make_the_same_report(
+    demo_report: Path, tmp_path: Path
+) -> None:
+    two = report.write_report(tmp_path / "two", demo_sections(), workers=2)
+    assert two.read_text() == demo_report.read_text()
+    assert sorted(p.name for p in two.parent.glob("*.png")) == sorted(
+        p.name for p in demo_report.parent.glob("*.png")
+    )
+
+
 def test_report_flags_a_cut_log(tmp_path: Path) -> None:
     msgs = steps_run(0.5, 0.3, 4.0)
     path = write_mcap(tmp_path / "steps--anpmpc.mcap", msgs, {"run": {"experiment": "steps"}})

@@ -67,7 +67,8 @@ def run_demo(
 ) -> DemoResult:
     """Runs the whole demo into `out_dir` (created; existing logs of the same names are
     replaced) on `plant` (a preset name or a `PlantConfig`, e.g. from `load_plant`) and
-    returns where everything went."""
+    returns where everything went. Parts run in spawned processes on a second core: a script
+    calling this needs the `if __name__ == "__main__"` guard."""
     wire = PlantConfig.of(plant)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -84,7 +85,8 @@ def run_demo(
         if shaft:
             sensing_metrics, timings["sensing"] = shaft.result()
     t3 = time.perf_counter()
-    report = write_report(out, _sections(id_log, runs, wire, seed, preset, sensing_metrics))
+    sections = _sections(id_log, runs, wire, seed, preset, sensing_metrics)
+    report = write_report(out, sections, workers=2)
     timings["report"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     (out / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
@@ -142,11 +144,14 @@ def _sections(
     preset: str,
     sensing_metrics: dict[str, Any],
 ) -> ReportSections:
-    """The report's parts, each read back from its log."""
+    """The report's parts, each read back from its log (two logs at a time: the sensing
+    campaign is done by now, and reading MCAP in Python is a third of the report's time)."""
     prediction = None
     closed = []
-    for name, ctrl, path in runs:
-        run = RunData.from_mcap(path)
+    paths = [id_log, *(path for _, _, path in runs)]
+    with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
+        ident, *logs = pool.map(RunData.from_mcap, paths)
+    for (name, ctrl, _), run in zip(runs, logs, strict=True):
         if ctrl == "none":
             prediction = PredictionSection(run, experiments.ACTUATOR)
         else:
@@ -162,7 +167,7 @@ def _sections(
         intro="The simulated Flexinol wire identified, then controlled through the thesis's "
         "experiments (Srivastava 2016, sections 2.7 and 2.9) by the ANPMPC and the PID "
         "baseline. Every figure below is computed from the MCAP logs beside this report.",
-        identification=IdentificationSection(RunData.from_mcap(id_log), experiments.ACTUATOR),
+        identification=IdentificationSection(ident, experiments.ACTUATOR),
         prediction=prediction,
         experiments=closed,
         notes=notes,

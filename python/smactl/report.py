@@ -21,7 +21,9 @@ import os
 import re
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -737,16 +739,30 @@ def _prediction_md(s: PredictionSection, d: Path) -> str:
     return f"{intro}\n\n{_table(header, rows)}\n\n{_md_figures(figs)}"
 
 
-def _experiment_md(name: str, runs: Sequence[ExperimentRun], d: Path, timing: bool) -> str:
+#: One run's figures to draw: (run, out_dir, stem, actuator, title, loop_timing).
+_FigureJob = tuple[RunData, Path, str, str | None, str, bool]
+
+
+def _figure_job(e: ExperimentRun, d: Path, timing: bool) -> _FigureJob:
+    title = f"{e.experiment}, {_COLUMN.get(e.controller.lower(), e.controller)}"
+    return e.run, d, f"{_slug(e.experiment)}--{_slug(e.controller)}", e.actuator, title, timing
+
+
+def _draw(job: _FigureJob) -> list[ReportFigure]:
+    run, d, stem, actuator, title, timing = job
+    return run_figures(run, d, stem, actuator, title, loop_timing=timing)
+
+
+def _experiment_md(
+    name: str, runs: Sequence[ExperimentRun], figures: Sequence[list[ReportFigure]]
+) -> str:
     ctrls = [e.controller.lower() for e in runs]
     metrics = [_experiment_metrics(e) for e in runs]
     keys = [k for k in _FORMATS if k in metrics[0] and k not in ("curves",)]
     rows = [[label(k), *(fmt(k, m[k]) for m in metrics)] for k in keys]
     parts = [f"## {name}\n\n" + _table(["figure", *(_COLUMN.get(c, c) for c in ctrls)], rows)]
-    for e in runs:
-        stem = f"{_slug(name)}--{_slug(e.controller)}"
+    for e, figs in zip(runs, figures, strict=True):
         title = f"{name}, {_COLUMN.get(e.controller.lower(), e.controller)}"
-        figs = run_figures(e.run, d, stem, e.actuator, title, loop_timing=timing)
         parts.append(f"### {title}\n\n" + _md_figures(figs))
     return "\n\n".join(parts)
 
@@ -772,8 +788,10 @@ def _logs_md(sections: ReportSections) -> str:
     return text + "".join(f"\n\n> {m}" for m in cut)
 
 
-def write_report(out_dir: PathLike, sections: ReportSections) -> Path:
-    """Writes `report.md` and its PNGs into `out_dir` (created); returns the report's path."""
+def write_report(out_dir: PathLike, sections: ReportSections, workers: int = 1) -> Path:
+    """Writes `report.md` and its PNGs into `out_dir` (created); returns the report's path.
+    `workers` > 1 draws the closed-loop runs' figures in that many processes (spawned: a
+    script calling this needs the `if __name__ == "__main__"` guard)."""
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     header, rows = summary_rows(sections)
@@ -802,8 +820,15 @@ def write_report(out_dir: PathLike, sections: ReportSections) -> Path:
     by_exp: dict[str, list[ExperimentRun]] = {}
     for e in sections.experiments:
         by_exp.setdefault(e.experiment, []).append(e)
-    for name in _experiment_order(sections.experiments):
-        parts.append(_experiment_md(name, by_exp[name], d, sections.loop_timing))
+    order = _experiment_order(sections.experiments)
+    jobs = [_figure_job(e, d, sections.loop_timing) for name in order for e in by_exp[name]]
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            drawn = iter(list(pool.map(_draw, jobs)))
+    else:
+        drawn = iter([_draw(job) for job in jobs])
+    for name in order:
+        parts.append(_experiment_md(name, by_exp[name], [next(drawn) for _ in by_exp[name]]))
     parts.append(_logs_md(sections))
     parts += [f"> {n}" for n in sections.notes]
     path = d / "report.md"
