@@ -37,6 +37,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
+import orjson
 from mcap.records import Attachment, Channel, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
@@ -306,11 +307,19 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
-def _encode(msg: Mapping[str, Any]) -> bytes:
+def encode_message(msg: Mapping[str, Any]) -> bytes:
+    """A message as compact JSON, non-finite numbers as null and NumPy values as plain ones
+    (orjson: the logs' hot path, a third of the cost of the standard library's encoder).
+    TypeError for a value JSON has no form for."""
     try:
-        return json.dumps(msg, allow_nan=False, separators=(",", ":")).encode()
-    except (ValueError, TypeError):
-        return json.dumps(_finite(msg), allow_nan=False, separators=(",", ":")).encode()
+        return orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:  # non-str keys, NumPy values orjson does not take
+        return orjson.dumps(_finite(msg))
+
+
+def decode_message(data: bytes | memoryview) -> Any:
+    """A logged JSON message back as Python values (ValueError if it is not JSON)."""
+    return orjson.loads(data)
 
 
 class McapLogger:
@@ -507,7 +516,7 @@ class McapLogger:
 
     def _write(self, topic: str, msg: Mapping[str, Any]) -> None:
         try:
-            data = _encode(msg)
+            data = encode_message(msg)
         except (TypeError, ValueError):
             self._bad += 1
             return
@@ -652,7 +661,7 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
                 ch = channels.get(rec.channel_id)
                 if ch is None or (wanted is not None and ch.topic not in wanted):
                     continue
-                out.messages.append(LoggedMessage(ch.topic, rec.log_time, json.loads(rec.data)))
+                out.messages.append(LoggedMessage(ch.topic, rec.log_time, decode_message(rec.data)))
             elif isinstance(rec, Metadata):
                 out.metadata[rec.name] = dict(rec.metadata)
             elif isinstance(rec, Attachment):

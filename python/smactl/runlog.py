@@ -15,7 +15,6 @@ only one of the two, as at the end of a cut log, gets nan / "" for the other's k
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -30,6 +29,8 @@ from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Statistics
 from mcap.stream_reader import StreamReader
 from tqdm import tqdm
+
+from smactl.mcaplog import decode_message
 
 #: The first (and last) eight bytes of every MCAP file.
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -343,7 +344,7 @@ class _Scan:
     def add(self, topic: str, data: bytes) -> None:
         self.found += 1
         try:
-            msg = json.loads(data)
+            msg = decode_message(data)
         except (ValueError, UnicodeDecodeError):
             self.undecodable += 1
             return

@@ -41,6 +41,7 @@ from mcap.writer import CompressionType, Writer
 from numpy.typing import NDArray
 
 import smactl
+from smactl.mcaplog import decode_message, encode_message
 
 Array = NDArray[np.float64]
 
@@ -93,10 +94,6 @@ class LogError(ValueError):
     """A log is missing what an analysis needs; the message names the file and the topic."""
 
 
-def _num(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
 class SensingLogWriter:
     """Writes one experiment's MCAP log; use as a context manager."""
 
@@ -141,8 +138,19 @@ class SensingLogWriter:
 
     def _put(self, channel: int, t: float, msg: Mapping[str, Any]) -> None:
         ns = max(0, round(t * 1e9))
-        self._w.add_message(channel, ns, json.dumps(msg).encode(), ns, self._seq)
+        self._w.add_message(channel, ns, encode_message(msg), ns, self._seq)
         self._seq += 1
+
+    def _put_rows(self, kind: str, schema: dict[str, Any], columns: Mapping[str, Any]) -> None:
+        """One message per row of `columns` (key -> array, rows first, `t` among them),
+        non-finite numbers as null. The arrays become Python values in one call each: per
+        element, that conversion cost as much as the rest of the write."""
+        ch = self._channel(kind, schema)
+        keys = list(columns)
+        rows = zip(*(np.asarray(v).tolist() for v in columns.values()), strict=True)
+        for row in rows:
+            msg = dict(zip(keys, row, strict=True))
+            self._put(ch, msg["t"], msg)
 
     def attach(self, name: str, data: bytes, media_type: str = "application/json") -> None:
         """Adds an attachment (e.g. `shaft.json`, `calibration.json`)."""
@@ -159,60 +167,51 @@ class SensingLogWriter:
         settled: NDArray[np.bool_] | None = None,
     ) -> None:
         """One `/sensor/ID/raw` message per row."""
-        ch = self._channel("raw", RAW_SCHEMA)
         n = len(t)
-        phase = phase if phase is not None else np.full(n, "")
-        orientation = orientation if orientation is not None else np.full(n, -1)
-        mass_kg = mass_kg if mass_kg is not None else np.zeros(n)
-        settled = settled if settled is not None else np.ones(n, bool)
-        for k in range(n):
-            self._put(
-                ch,
-                float(t[k]),
-                {
-                    "t": float(t[k]),
-                    "volts": [float(v) for v in volts[k]],
-                    "reference_fx_n": _num(reference_n[k, 0]),
-                    "reference_fy_n": _num(reference_n[k, 1]),
-                    "phase": str(phase[k]),
-                    "orientation": int(orientation[k]),
-                    "mass_kg": float(mass_kg[k]),
-                    "settled": bool(settled[k]),
-                },
-            )
+        self._put_rows(
+            "raw",
+            RAW_SCHEMA,
+            {
+                "t": np.asarray(t, float),
+                "volts": np.asarray(volts, float),
+                "reference_fx_n": np.asarray(reference_n, float)[:, 0],
+                "reference_fy_n": np.asarray(reference_n, float)[:, 1],
+                "phase": phase if phase is not None else np.full(n, ""),
+                "orientation": orientation if orientation is not None else np.full(n, -1),
+                "mass_kg": np.asarray(mass_kg, float) if mass_kg is not None else np.zeros(n),
+                "settled": settled if settled is not None else np.ones(n, bool),
+            },
+        )
 
     def write_stretch(self, t: Array, strain: Array, resistance_ohm: Array, cycle: Any) -> None:
         """One `/sensor/ID/stretch` message per row."""
-        ch = self._channel("stretch", STRETCH_SCHEMA)
-        for k in range(len(t)):
-            self._put(
-                ch,
-                float(t[k]),
-                {
-                    "t": float(t[k]),
-                    "strain": float(strain[k]),
-                    "resistance_ohm": float(resistance_ohm[k]),
-                    "cycle": int(cycle[k]),
-                },
-            )
+        self._put_rows(
+            "stretch",
+            STRETCH_SCHEMA,
+            {
+                "t": np.asarray(t, float),
+                "strain": np.asarray(strain, float),
+                "resistance_ohm": np.asarray(resistance_ohm, float),
+                "cycle": np.asarray(cycle, np.int64),
+            },
+        )
 
     def write_force(
         self, t: Array, forces_n: Array, strains: Array, drift_compensated: bool
     ) -> None:
         """One `/sensor/ID/force` message per row, as the daemon publishes them."""
-        ch = self._channel("force", FORCE_SCHEMA)
-        for k in range(len(t)):
-            self._put(
-                ch,
-                float(t[k]),
-                {
-                    "t": float(t[k]),
-                    "fx_n": _num(forces_n[k, 0]),
-                    "fy_n": _num(forces_n[k, 1]),
-                    "strain": [_num(s) for s in strains[k]],
-                    "drift_compensated": bool(drift_compensated),
-                },
-            )
+        forces_n = np.asarray(forces_n, float)
+        self._put_rows(
+            "force",
+            FORCE_SCHEMA,
+            {
+                "t": np.asarray(t, float),
+                "fx_n": forces_n[:, 0],
+                "fy_n": forces_n[:, 1],
+                "strain": np.asarray(strains, float),
+                "drift_compensated": np.full(len(t), bool(drift_compensated)),
+            },
+        )
 
     def close(self) -> None:
         """Writes the summary and index and closes the file."""
@@ -291,7 +290,7 @@ def _messages(path: Path, topics: Sequence[str]) -> dict[str, list[dict[str, Any
     with path.open("rb") as f:
         reader = make_reader(f)
         for _, channel, msg in reader.iter_messages(topics=list(topics), log_time_order=False):
-            out[channel.topic].append(json.loads(msg.data))
+            out[channel.topic].append(decode_message(msg.data))
     return out
 
 
