@@ -309,6 +309,11 @@ def run(
             backend, [ActuatorSpec(ACTUATOR, model.to_json(), settings_json, preset, mode)], TS, log
         )
         marks = list(exp.segments)
+        # The reference on the periods' grid, once: the preview of period k is then exactly
+        # the setpoints periods k+1, k+2, ... will be given.
+        ahead_n = len(loop.preview_times(ACTUATOR, 0.0))
+        refs = [exp.reference(k * TS) for k in range(n + ahead_n)]
+        targets = [hot + r * (cold - hot) for r in refs]
         for k in range(n):
             t = k * TS
             while marks and marks[0][0] <= t + 1e-9:
@@ -322,17 +327,13 @@ def run(
                         "actuator": ACTUATOR,
                     },
                 )
-            ref = exp.reference(t)
             if exp.open_loop:
-                loop.set_open_loop(ACTUATOR, min(max(ref, lo_a), hi_a))
+                loop.set_open_loop(ACTUATOR, min(max(refs[k], lo_a), hi_a))
             else:
-                setpoint = hot + ref * (cold - hot)
+                setpoint = targets[k]
                 # The reference is known ahead: the MPC gets it over its horizon, as (2.37)'s
                 # yd(k+j) (the PID and the oracle are given it too and ignore it).
-                ahead = [
-                    hot + exp.reference(tj) * (cold - hot) for tj in loop.preview_times(ACTUATOR, t)
-                ]
-                loop.set_setpoint(ACTUATOR, setpoint, ahead)
+                loop.set_setpoint(ACTUATOR, setpoint, targets[k + 1 : k + 1 + ahead_n])
                 if oracle:
                     # Hot wires are short: too long -> heat.
                     too_long = backend.plant(ACTUATOR).strain_true > setpoint
