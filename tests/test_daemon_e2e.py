@@ -13,6 +13,7 @@ import itertools
 import json
 import math
 import os
+import select
 import shutil
 import signal
 import socket
@@ -696,6 +697,20 @@ def test_example_config_runs_as_it_is(tmp_path):
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
+def _lines_until(proc: subprocess.Popen, done, timeout: float) -> str:
+    """What `proc` wrote to stdout, line by line, until `done(text so far)`; fails on its
+    exit or after `timeout` s."""
+    text, deadline = "", time.monotonic() + timeout
+    while not done(text):
+        assert time.monotonic() < deadline, f"after {timeout} s: {text!r}"
+        ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+        if ready:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, f"exited {proc.poll()}: {text!r}"
+            text += line
+    return text
+
+
 def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
     sock, logs = sockdir / "s.sock", tmp_path / "logs"
     period = 0.03
@@ -739,9 +754,12 @@ def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
             stderr=subprocess.PIPE,
             text=True,
         )
-        time.sleep(3.0)
+        # Interrupt it once it has refreshed twice (not after a fixed time: on a loaded
+        # machine its start alone can take seconds, and SIGINT during imports is not Ctrl-C).
+        seen = _lines_until(watch, lambda text: text.count("open-loop") >= 2, timeout=60)
         watch.send_signal(signal.SIGINT)
         out, err = watch.communicate(timeout=30)
+        out = seen + out
         assert watch.returncode == 0, err
         assert out.count("open-loop") >= 2 and "traj sine" in out
         assert d.stop() == 0

@@ -457,3 +457,28 @@ def test_cut_in_the_summary_keeps_every_message_but_is_not_complete(tmp_path: Pa
     assert not part.recovered.complete and "incomplete" in part.recovered.message
     assert part.recovered.messages == whole.recovered.messages
     np.testing.assert_array_equal(part.actuator().t, whole.actuator().t)
+
+
+_VALUES = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(2**63), 2**63 - 1),
+    st.none(),
+    st.booleans(),
+    st.text(max_size=3),
+    st.sampled_from(["1", "-2.5", "nan", "inf"]),  # text NumPy would read as a number
+    st.lists(st.floats(allow_nan=False), max_size=2),
+    st.dictionaries(st.text(max_size=1), st.integers(), max_size=1),
+)
+
+
+@given(first=st.floats(allow_nan=True), rest=st.lists(_VALUES, max_size=12))
+def test_a_number_column_converts_as_each_value_would(first, rest):
+    # NumPy converts the column in one call; the per-value rule (text, nested values -> nan)
+    # must come out the same, whatever the column mixes.
+    from smactl import runlog
+
+    values = [first, *rest]
+    got = runlog._column("x", values)
+    want = np.array([runlog._to_float(v) for v in values])
+    assert got.dtype == np.float64 and got.shape == (len(values),)
+    np.testing.assert_array_equal(got, want)

@@ -261,6 +261,15 @@ def _to_float(v: Any) -> float:
 def _column(key: str, values: Sequence[Any]) -> Array:
     kind = _kind_of(key, values)
     if kind == "float":
+        # NumPy converts numbers and None (as nan) in C; text (which it would parse) and
+        # nested values take the per-element path.
+        if not any(isinstance(v, str) for v in values):
+            try:
+                out = np.array(values, dtype=np.float64)
+            except (TypeError, ValueError):
+                out = None
+            if out is not None and out.shape == (len(values),):
+                return out
         return np.fromiter((_to_float(v) for v in values), dtype=np.float64, count=len(values))
     if kind == "bool":
         return np.array([bool(v) for v in values], dtype=bool)
