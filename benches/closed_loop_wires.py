@@ -32,7 +32,7 @@ import numpy as np
 
 from smactl import _core, experiments, identify
 from smactl.daq.sim import PlantConfig, load_plant
-from smactl.report import infer_kind, lead_in_s, metrics_for_run, windows_from_events
+from smactl.report import metrics_for_run, part_metrics
 from smactl.runlog import RunData
 
 CONTROLLERS = (*experiments.CONTROLLERS, experiments.ORACLE)
@@ -79,19 +79,6 @@ STEP_FIGURES = (
 Rows = list[tuple[str, list[float]]]
 
 
-def part_rms(run: RunData) -> dict[str, float]:
-    """RMS of each part of a run marked by `segment` events (the steps' staircase and jumps),
-    its lead-in left out; empty for a run in one part."""
-    windows = windows_from_events(run)
-    if len(windows) < 2:
-        return {}
-    kind = infer_kind(run)
-    return {
-        w.label: metrics_for_run(run, None, kind, (max(w.t_start, lead_in_s(run)), w.t_end))["rms"]
-        for w in windows
-    }
-
-
 def run_wire(
     job: tuple[str, PlantConfig, Path, str | None, tuple[int, ...]],
 ) -> tuple[tuple[float, float], Rows, Rows]:
@@ -116,8 +103,8 @@ def run_wire(
                 )
                 run = RunData.from_mcap(path)
                 figs[ctrl].append(metrics_for_run(run))
-                for part, rms in part_rms(run).items():
-                    parts.setdefault(part, {c: [] for c in CONTROLLERS})[ctrl].append(rms)
+                for part, m in part_metrics(run).items():
+                    parts.setdefault(part, {c: [] for c in CONTROLLERS})[ctrl].append(m["rms"])
         rows.append((name, [float(np.mean([f["rms"] for f in figs[c]])) for c in CONTROLLERS]))
         for part, by_ctrl in parts.items():
             rows.append((f"{name}, {part}", [float(np.mean(by_ctrl[c])) for c in CONTROLLERS]))

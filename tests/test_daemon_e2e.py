@@ -323,6 +323,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
         d.wait_until(2.5)
 
         # set a strain with the CLI; refusals change nothing
+        t_asked = d.status()["t"]
         r = d.cli("set", "0.02")
         assert r.returncode == 0 and "queued" in r.stdout, r.stderr
         t_set = d.status()["t"]
@@ -437,7 +438,9 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
     # tracked: after the set, the error shrinks and the last second sits near 0.02
     first = next(i for i, s in enumerate(state) if s["setpoint"] == 0.02)
     t0 = state[first]["t"]
-    assert abs(t0 - t_set) < 0.5
+    # applied between the status before the CLI call and the period after the one after it
+    # (a bound that holds however long the CLI takes to start on a loaded machine)
+    assert t_asked <= t0 <= t_set + 0.03 + 1e-9, (t_asked, t0, t_set)
     before_mode = [s for s in state if t0 <= s["t"] and s["mode"] == "pid"]
     err0 = abs(before_mode[0]["strain"] - 0.02)
     tail = [s["strain_true"] for s in before_mode if s["t"] > before_mode[-1]["t"] - 1.0]

@@ -510,7 +510,8 @@ def summary_rows(sections: ReportSections) -> tuple[list[str], list[list[str]]]:
     }
     for exp in _experiment_order(sections.experiments):
         runs = [e for e in sections.experiments if e.experiment == exp]
-        parts = [w.label for w in windows_from_events(runs[0].run)]
+        windows = windows_from_events(runs[0].run)
+        parts = [w.label for w in windows] if len(windows) > 1 else []
         keys = ["rms", "max_error"] + (list(_STEP_KEYS) if exp == "steps" else [])
         for key in [*keys, *_EFFORT_KEYS]:
             vals = [
@@ -520,28 +521,44 @@ def summary_rows(sections: ReportSections) -> tuple[list[str], list[list[str]]]:
             moved = any(f"{exp}.{part}.{key}" in THESIS for part in parts)
             thesis = DASH if moved else _THESIS_TEXT.get(f"{exp}.{key}", DASH)
             rows.append([label(key, exp), thesis, *vals])
-        rows += _part_rows(exp, runs, ctrls)
+        rows += _part_rows(exp, runs, ctrls, parts)
     return header, rows
 
 
-def _part_rows(exp: str, runs: Sequence[ExperimentRun], ctrls: Sequence[str]) -> list[list[str]]:
-    """Rows for each part of a run marked by `segment` events (the steps' staircase and
-    jumps): its RMS error, and for steps its settled RMS, per controller."""
-    by_ctrl = {e.controller.lower(): e for e in runs}
-    windows = windows_from_events(runs[0].run)
+def part_metrics(
+    run: RunData, actuator: str | None = None, kind: str | None = None
+) -> dict[str, dict[str, float]]:
+    """The figures of merit of each part of a run marked by `segment` events (the steps'
+    staircase and jumps), each part from its start or the run's lead-in, whichever is later;
+    empty for a run in one part. `kind`: as `metrics_for_run` (default: inferred)."""
+    windows = windows_from_events(run)
     if len(windows) < 2:
+        return {}
+    kind = kind or infer_kind(run, actuator)
+    lead = lead_in_s(run)
+    return {
+        w.label: metrics_for_run(run, actuator, kind, window=(max(w.t_start, lead), w.t_end))
+        for w in windows
+    }
+
+
+def _part_rows(
+    exp: str, runs: Sequence[ExperimentRun], ctrls: Sequence[str], parts: Sequence[str]
+) -> list[list[str]]:
+    """Rows for each of `parts` of the runs (see `part_metrics`): its RMS error, and for
+    steps its settled RMS, per controller."""
+    if not parts:
         return []
     kind = "steps" if exp == "steps" else "tracking"
+    figs = {e.controller.lower(): part_metrics(e.run, e.actuator, kind) for e in runs}
     rows = []
-    for w in windows:
-        figs = {}
-        for c, e in by_ctrl.items():
-            start = max(w.t_start, lead_in_s(e.run))
-            figs[c] = metrics_for_run(e.run, e.actuator, kind, window=(start, w.t_end))
+    for part in parts:
         for key in ("rms", "settled_rms") if kind == "steps" else ("rms",):
-            vals = [fmt(key, figs[c][key]) if c in figs else DASH for c in ctrls]
-            thesis = _THESIS_TEXT.get(f"{exp}.{w.label}.{key}", DASH)
-            rows.append([label(key, f"{exp}, {w.label}"), thesis, *vals])
+            vals = [
+                fmt(key, figs[c][part][key]) if part in figs.get(c, {}) else DASH for c in ctrls
+            ]
+            thesis = _THESIS_TEXT.get(f"{exp}.{part}.{key}", DASH)
+            rows.append([label(key, f"{exp}, {part}"), thesis, *vals])
     return rows
 
 
