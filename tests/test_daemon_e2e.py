@@ -303,6 +303,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
     requests, change mode, reload a good then a bad config, SIGTERM; then the whole log."""
     sock, logs = sockdir / "smactl.sock", tmp_path / "logs"
     cfg_path = tmp_path / "smactl.toml"
+    period = 0.03
 
     def write(**act: Any) -> None:
         make_config(
@@ -311,7 +312,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
             log_dir=logs,
             actuators=[sim_actuator(model_file, **act)],
             options=THIN,
-            period_s=0.03,
+            period_s=period,
         )
 
     write()
@@ -440,7 +441,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
     t0 = state[first]["t"]
     # applied between the status before the CLI call and the period after the one after it
     # (a bound that holds however long the CLI takes to start on a loaded machine)
-    assert t_asked <= t0 <= t_set + 0.03 + 1e-9, (t_asked, t0, t_set)
+    assert t_asked <= t0 <= t_set + period + 1e-9, (t_asked, t0, t_set)
     before_mode = [s for s in state if t0 <= s["t"] and s["mode"] == "pid"]
     err0 = abs(before_mode[0]["strain"] - 0.02)
     tail = [s["strain_true"] for s in before_mode if s["t"] > before_mode[-1]["t"] - 1.0]

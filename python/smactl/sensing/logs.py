@@ -168,14 +168,15 @@ class SensingLogWriter:
     ) -> None:
         """One `/sensor/ID/raw` message per row."""
         n = len(t)
+        ref = np.asarray(reference_n, float)
         self._put_rows(
             "raw",
             RAW_SCHEMA,
             {
                 "t": np.asarray(t, float),
                 "volts": np.asarray(volts, float),
-                "reference_fx_n": np.asarray(reference_n, float)[:, 0],
-                "reference_fy_n": np.asarray(reference_n, float)[:, 1],
+                "reference_fx_n": ref[:, 0],
+                "reference_fy_n": ref[:, 1],
                 "phase": phase if phase is not None else np.full(n, ""),
                 "orientation": orientation if orientation is not None else np.full(n, -1),
                 "mass_kg": np.asarray(mass_kg, float) if mass_kg is not None else np.zeros(n),
