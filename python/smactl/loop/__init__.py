@@ -1,6 +1,8 @@
 """The loop layer: the real-time daemon and what talks to it while it runs.
 
-- `daemon`: `smactl run`, pacing, command application, reload and status.
+- `daemon/`: `smactl run`, one module a part: `process` (start-up, pacing, signals, shut-down),
+  `commands` (command application), `reload`, `status` (and health), `prepare` (config to
+  controllers), `stats` (timing).
 - `control`: the control socket (SPEC section 7): request protocol, server and client
   (`smactl.control` is the client's documented name).
 - `trajectory`: setpoint trajectories (tables, expressions) a `traj` request carries.

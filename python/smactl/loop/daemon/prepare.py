@@ -1,0 +1,190 @@
+"""From the config to what the loop runs: every actuator's model and controller settings and
+every sensor's calibration, read and checked before anything is driven (at start, by
+`smactl config check`, and on the reload's helper thread); what a reload may not change; and
+the log attachments that record them.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from smactl import _core
+from smactl.config.models import actuator_model, builtin_model_path
+from smactl.config.problems import ConfigError, Problem
+from smactl.config.schema import Config
+from smactl.config.settings import controller_settings
+from smactl.daq.plugins import check_config
+from smactl.mcaplog import LogAttachment
+from smactl.model import ModelError, parse_model
+from smactl.runner import ActuatorSpec
+from smactl.sensing.files import CalibrationFile, CalibrationFileError, loads_calibration
+
+__all__ = [
+    "PreparedActuator",
+    "PreparedSensor",
+    "builtin_model_path",
+    "check",
+    "config_attachment",
+    "controller_settings",
+    "prepare",
+    "prepare_all",
+    "prepare_sensors",
+    "restart_needed",
+]
+
+
+@dataclass(frozen=True)
+class PreparedActuator:
+    """One actuator ready for the loop: the runner's spec and the model file's bytes (attached
+    to the log)."""
+
+    spec: ActuatorSpec
+    model_bytes: bytes
+    model_source: str
+
+    def attachment(self) -> LogAttachment:
+        """The model file as the log keeps it (`model/NAME.json`)."""
+        return LogAttachment(f"model/{self.spec.name}.json", self.model_bytes, "application/json")
+
+
+def prepare(config: Config) -> list[PreparedActuator]:
+    """Every actuator's model and controller settings, checked by building its controller once;
+    `ConfigError` lists every problem (key, value, reason), as the config's own checks do."""
+    problems: list[Problem] = []
+    out: list[PreparedActuator] = []
+    builtin = builtin_model_path()
+    for i, act in enumerate(config.actuator):
+        key = f"actuator[{i}]"
+        found = actuator_model(act, i, builtin)
+        if isinstance(found, Problem):
+            problems.append(found)
+            continue
+        path, source = found
+        try:
+            raw = Path(path).read_bytes()
+            model = parse_model(raw.decode("utf-8"), source=str(path))
+        except (OSError, UnicodeDecodeError, ModelError) as err:
+            problems.append(Problem(f"{key}.model", str(path), f"{err} (actuator {act.name!r})"))
+            continue
+        try:
+            preset, settings = controller_settings(
+                act, config.daemon.period_s, model.thermal.ambient_c
+            )
+            model_json = raw.decode("utf-8")
+            _core.Controller(model_json, settings, preset)
+        except _core.SmactlError as err:
+            problems.append(
+                Problem(key, act.name, f"controller settings refused by the core: {err}")
+            )
+            continue
+        spec = ActuatorSpec(
+            name=act.name,
+            model_json=model_json,
+            settings_json=settings,
+            preset=preset,
+            mode=act.mode,
+            stale_after_s=act.stale_timeout_s,
+        )
+        out.append(PreparedActuator(spec, raw, source))
+    if problems:
+        raise ConfigError(problems, config.source)
+    return out
+
+
+@dataclass(frozen=True)
+class PreparedSensor:
+    """One sensor channel ready for the loop: its parsed calibration (None: not calibrated) and
+    the file's bytes (attached to the log)."""
+
+    name: str
+    switched_on_s: float
+    calibration: CalibrationFile | None = None
+    data: bytes | None = None
+    source: str | None = None
+
+    def attachment(self) -> LogAttachment | None:
+        """The calibration file as the log keeps it (`calibration/NAME.json`); None without
+        one."""
+        if self.data is None:
+            return None
+        return LogAttachment(f"calibration/{self.name}.json", self.data, "application/json")
+
+
+def prepare_sensors(config: Config) -> list[PreparedSensor]:
+    """Every sensor channel's calibration file, read and validated; `ConfigError` lists every
+    problem with the key `sensor[i].calibration` and the file's own key and reason."""
+    problems: list[Problem] = []
+    out: list[PreparedSensor] = []
+    for i, sen in enumerate(config.sensor):
+        if sen.calibration is None:
+            out.append(PreparedSensor(sen.name, sen.switched_on_s))
+            continue
+        path = sen.calibration
+        try:
+            raw = Path(path).read_bytes()
+            cal = loads_calibration(raw.decode("utf-8"), str(path))
+            cal.chain()  # the core's own checks (bridges, T, drift model)
+        except (OSError, UnicodeDecodeError, CalibrationFileError, _core.SmactlError) as err:
+            problems.append(
+                Problem(f"sensor[{i}].calibration", str(path), f"{err} (sensor {sen.name!r})")
+            )
+            continue
+        out.append(PreparedSensor(sen.name, sen.switched_on_s, cal, raw, str(path)))
+    if problems:
+        raise ConfigError(problems, config.source)
+    return out
+
+
+def prepare_all(config: Config) -> tuple[list[PreparedActuator], list[PreparedSensor]]:
+    """`prepare` and `prepare_sensors` together: one `ConfigError` with the problems of both."""
+    problems: list[Problem] = []
+    actuators: list[PreparedActuator] = []
+    sensors: list[PreparedSensor] = []
+    try:
+        actuators = prepare(config)
+    except ConfigError as err:
+        problems += err.problems
+    try:
+        sensors = prepare_sensors(config)
+    except ConfigError as err:
+        problems += err.problems
+    if problems:
+        raise ConfigError(problems, config.source)
+    return actuators, sensors
+
+
+def check(path: str | os.PathLike[str]) -> tuple[Config, list[PreparedActuator]]:
+    """`smactl config check`: the config's checks, the backend's, every actuator's model and
+    controller settings and every sensor's calibration file (`ConfigError` with every
+    problem)."""
+    config = check_config(path)
+    return config, prepare_all(config)[0]
+
+
+def config_attachment(config: Config) -> LogAttachment:
+    """The config file's text as the log keeps it (`config.toml`)."""
+    return LogAttachment("config.toml", (config.text or "").encode(), "application/toml")
+
+
+def restart_needed(old: Config, new: Config) -> list[str]:
+    """What a reload cannot change without a restart (empty: the new config can be applied)."""
+    out = []
+    for key in ("period_s", "socket", "log_dir", "log_queue", "log_flush_s", "experiment"):
+        a, b = getattr(old.daemon, key), getattr(new.daemon, key)
+        if a != b:
+            out.append(f"daemon.{key} changed ({a} -> {b})")
+    if old.daq != new.daq:
+        out.append("[daq] changed")
+    if old.actuator_names() != new.actuator_names():
+        out.append(f"actuators changed ({old.actuator_names()} -> {new.actuator_names()})")
+    # A sensor's calibration file is re-read on reload; anything else about them needs a restart.
+    a = [s.model_dump(exclude={"calibration"}) for s in old.sensor]
+    b = [s.model_dump(exclude={"calibration"}) for s in new.sensor]
+    if a != b:
+        out.append("[[sensor]] changed (other than its calibration file)")
+    return out
+
+
+# -- timing statistics --------------------------------------------------------------------------

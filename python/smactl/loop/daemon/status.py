@@ -1,0 +1,140 @@
+"""Status and health: the dict `smactl status` gets, the one-line `STATUS=` for systemd, and
+the health that gates the watchdog.
+
+Healthy = the loop on time (no run of overruns longer than the streak limit), the logger alive
+and the DAQ answering. A fault of one actuator is not unhealthy: that actuator is safe and the
+loop runs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from smactl.loop.daemon.process import Daemon
+
+
+class Health:
+    """What is unhealthy now (empty: healthy); `check` logs and notifies each change."""
+
+    def __init__(self) -> None:
+        self.unhealthy: list[str] = []
+
+    def check(self, d: Daemon, streak_limit: int) -> bool:
+        """Whether the daemon is healthy this period; an event and a `STATUS=` line when that
+        changes."""
+        assert d.log and d.loop
+        reasons = []
+        if d.stats.overrun_streak >= streak_limit:
+            reasons.append(f"{d.stats.overrun_streak} overruns in a row")
+        if d.log.error is not None:
+            reasons.append(f"log writer failed: {d.log.error}")
+        if not d.loop.daq_ok:
+            reasons.append(d.loop.daq_error or "DAQ failing")
+        if reasons != self.unhealthy:
+            was = self.unhealthy
+            self.unhealthy = reasons
+            if reasons:
+                d.loop.event("error", "unhealthy", "; ".join(reasons) + " (no watchdog)", None)
+                d.notify.status("unhealthy: " + "; ".join(reasons))
+            elif was:
+                d.loop.event("info", "healthy", "healthy again", None)
+                d.notify.status(status_line(d))
+        return not reasons
+
+
+def _actuators(d: Daemon) -> dict[str, Any]:
+    """Every actuator's mode, reference, last values and fault."""
+    assert d.loop and d.commands
+    loop = d.loop
+    acts = {}
+    for name in loop.names:
+        st = loop.state[name]
+        last = st.last
+        ref = d.commands.refs.get(name)
+        acts[name] = {
+            "mode": loop.mode(name),
+            "idle": loop.idle(name),
+            "setpoint": st.setpoint,
+            "open_loop_a": st.open_loop_a,
+            "trajectory": None
+            if ref is None
+            else {"kind": ref.kind, "quantity": ref.quantity, "t_start": ref.t_start},
+            "strain": last.get("strain", math.nan),
+            "strain_pred": last.get("strain_pred", math.nan),
+            "temperature_c": last.get("temperature_c", math.nan),
+            "command_a": last.get("command_a", math.nan),
+            "current_a": last.get("current_a", math.nan),
+            "fault": st.fault,
+            "fault_detail": st.fault_detail,
+        }
+    return acts
+
+
+def status(d: Daemon, healthy: bool) -> dict[str, Any]:
+    """The snapshot `smactl status` shows (docs/protocol.md)."""
+    assert d.loop and d.config and d.log and d.backend
+    loop = d.loop
+    out: dict[str, Any] = {
+        "t": loop.t_last,
+        "pid": os.getpid(),
+        "config": str(d.path),
+        "backend": d.config.daq.backend,
+        "hardware": d.backend.hardware,
+        "period_s": d.config.daemon.period_s,
+        "healthy": healthy,
+        "unhealthy": list(d.health.unhealthy),
+        "actuators": _actuators(d),
+        "loop": d.stats.summary(),
+        "log": d.log.stats(),
+        "daq": {"ok": loop.daq_ok, "errors": loop.daq_errors, "error": loop.daq_error},
+        "reload": dict(d.reloader.info),
+    }
+    if d.channels:
+        out["sensors"] = {
+            name: {
+                "calibration": next((s.source for s in d.sensors if s.name == name), None),
+                "drift_compensated": ch.drift_compensated,
+                "samples": ch.samples,
+                "bad_samples": ch.bad_samples,
+            }
+            for name, ch in d.channels.items()
+        }
+    diagnostics = getattr(d.backend, "diagnostics", None)
+    if callable(diagnostics):
+        with contextlib.suppress(Exception):
+            out["daq"]["diagnostics"] = diagnostics()
+    return out
+
+
+def status_line(d: Daemon) -> str:
+    """One line for systemd's `STATUS=`: each actuator, then the loop's timing and the log."""
+    assert d.loop
+    parts = []
+    for name in d.loop.names:
+        st = d.loop.state[name]
+        if st.fault != "none":
+            parts.append(f"{name}: SAFE ({st.fault})")
+        elif d.loop.idle(name):
+            parts.append(f"{name}: idle")
+        else:
+            strain = st.last.get("strain", math.nan)
+            ref = (
+                f"{st.open_loop_a:.3f} A"
+                if d.loop.mode(name) == "open-loop"
+                else f"sp {st.setpoint:.4f}"
+            )
+            parts.append(f"{name}: {d.loop.mode(name)} {ref} strain {strain:.4f}")
+    s = d.stats.summary()
+    late = s.get("lateness_us", {})
+    dropped = d.log.dropped if d.log else 0
+    unhealthy = d.health.unhealthy
+    return (
+        ("unhealthy: " + "; ".join(unhealthy) + " | " if unhealthy else "")
+        + "; ".join(parts)
+        + f" | lateness p99 {late.get('p99', 0.0) / 1e3:.2f} ms, {s['overruns']} overrun(s), "
+        f"{dropped} log msg dropped"
+    )
