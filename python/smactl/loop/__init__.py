@@ -3,8 +3,9 @@
 - `daemon/`: `smactl run`, one module a part: `process` (start-up, pacing, signals, shut-down),
   `commands` (command application), `reload`, `status` (and health), `prepare` (config to
   controllers), `stats` (timing).
-- `control`: the control socket (SPEC section 7): request protocol, server and client
-  (`smactl.control` is the client's documented name).
+- `control/`: the control socket (SPEC section 7): `protocol` (wire format), `commands`,
+  `requests` (schema and config checks), `transport` (socket file, connections), `server`,
+  `client` (`smactl.control` is the client's documented name).
 - `trajectory`: setpoint trajectories (tables, expressions) a `traj` request carries.
 - `notify`: systemd's `sd_notify` (READY, STATUS, WATCHDOG, ...).
 
