@@ -21,7 +21,7 @@ PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
 
 def _layers() -> list[str]:
     config = tomllib.loads(PYPROJECT.read_text())["tool"]["importlinter"]
-    (contract,) = [c for c in config["contracts"] if c["type"] == "layers"]
+    (contract,) = [c for c in config["contracts"] if "containers" not in c]
     return contract["layers"]
 
 
