@@ -14,14 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from smactl.config.schema import ActuatorConfig, Config
-from smactl.loop.control import (
-    Command,
-    ModeCommand,
-    ReloadCommand,
-    SetCommand,
-    StopCommand,
-    TrajCommand,
-)
+from smactl.loop.control import commands as cmds
 from smactl.loop.trajectory import Trajectory
 from smactl.runner import ControlLoop
 
@@ -72,18 +65,18 @@ class Commands:
         for name in self.loop.names:
             self.idle(name)
 
-    def apply_all(self, commands: list[Command], config: Config) -> None:
+    def apply_all(self, commands: list[cmds.Command], config: Config) -> None:
         """The commands drained from the socket this period, in order."""
         for cmd in commands:
             self.apply(cmd, config)
 
-    def apply(self, cmd: Command, config: Config) -> None:
+    def apply(self, cmd: cmds.Command, config: Config) -> None:
         """One command, checked against `config` (the config as reloaded)."""
         loop = self.loop
-        if isinstance(cmd, ReloadCommand):
+        if isinstance(cmd, cmds.ReloadCommand):
             self._request_reload()
             return
-        if isinstance(cmd, StopCommand):
+        if isinstance(cmd, cmds.StopCommand):
             names = [cmd.actuator] if cmd.actuator is not None else loop.names
             for name in names:
                 self.idle(name)
@@ -96,11 +89,11 @@ class Commands:
         act = config.get_actuator(cmd.actuator)
         if act is None:  # cannot happen: reloads never change the actuators
             return
-        if isinstance(cmd, ModeCommand):
+        if isinstance(cmd, cmds.ModeCommand):
             before = loop.mode(act.name)
             loop.set_mode(act.name, cmd.mode)
             loop.event("info", "mode_changed", f"mode {before} -> {cmd.mode}", act.name)
-        elif isinstance(cmd, SetCommand):
+        elif isinstance(cmd, cmds.SetCommand):
             # Checked again: a reload may have narrowed the range since it was accepted.
             if cmd.strain is not None:
                 what = f"set {cmd.strain:g}"
@@ -110,7 +103,7 @@ class Commands:
                 what, ok = f"set {cmd.current_a:g} A", act.current_in_range
                 if not self._set(act, cmd.current_a, what, ok, loop.set_open_loop):
                     return
-        elif isinstance(cmd, TrajCommand):
+        elif isinstance(cmd, cmds.TrajCommand):
             if not in_range(act, cmd.trajectory, cmd.quantity):
                 loop.event(
                     "warning", "command_dropped", "traj: outside the reloaded range", act.name
