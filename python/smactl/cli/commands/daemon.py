@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any, cast
 
-from smactl.cli.commands.common import fail
+from smactl.cli.commands.common import fail, finite_argument
 from smactl.config.load import load_config
 from smactl.config.paths import default_socket_path
 from smactl.config.problems import ConfigError
@@ -22,26 +22,23 @@ from smactl.loop.trajectory import Table, TrajectoryError
 _EPILOG_UNITS = "Strain is a fraction (0.02 = 2 %; '2%%' is accepted too); currents in amperes."
 
 
+def _fraction(text: str) -> float:
+    t = text.strip()
+    return float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
+
+
 def _strain(text: str) -> float:
     """A strain as a fraction, or a percentage with a trailing '%'."""
-    t = text.strip()
-    try:
-        value = float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a strain: {text!r} (e.g. 0.02 or 2%)") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite strain: {text!r}")
-    return value
+    return finite_argument(
+        text,
+        f"not a strain: {text!r} (e.g. 0.02 or 2%)",
+        f"not a finite strain: {text!r}",
+        _fraction,
+    )
 
 
 def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
+    return finite_argument(text, f"not a number: {text!r}", f"not a finite number: {text!r}")
 
 
 def _levels(text: str) -> list[float]:

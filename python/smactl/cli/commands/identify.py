@@ -15,14 +15,13 @@ clock.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from smactl import _core
-from smactl.cli.commands.common import fail, progress_bar
+from smactl.cli.commands.common import fail, finite_argument, progress_bar
 from smactl.daq.base import DaqBackend
 from smactl.mcaplog import LogAttachment
 from smactl.model.identify import (
@@ -49,13 +48,9 @@ def _integer(text: str) -> int:
 
 
 def _number(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return v
+    return finite_argument(
+        text, f"expected a number, got {text!r}", f"expected a finite number, got {text!r}"
+    )
 
 
 def register(sub: Any) -> None:
