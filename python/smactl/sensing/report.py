@@ -240,24 +240,16 @@ def markdown(s: dict[str, Any], figs: dict[str, str] | None = None) -> str:
     row("resolution (peak-to-peak)", "resolution_n", _mn, "55 mN")
     row("drift x after 500 s, uncompensated", "drift_x_500s_n", _mn, "91 mN")
     row("drift y after 500 s, uncompensated", "drift_y_500s_n", _mn, "-76 mN")
-    row(
-        "drift x after 500 s, compensated",
-        "drift_compensated_x_500s_n",
-        _mn,
-        "-",
-        "reduction {:.0f}x".format(s["drift_reduction_500s"][0])
-        if "drift_reduction_500s" in s
-        else "",
-    )
-    row(
-        "drift y after 500 s, compensated",
-        "drift_compensated_y_500s_n",
-        _mn,
-        "-",
-        "reduction {:.0f}x".format(s["drift_reduction_500s"][1])
-        if "drift_reduction_500s" in s
-        else "",
-    )
+    for i, axis in enumerate("xy"):
+        row(
+            f"drift {axis} after 500 s, compensated",
+            f"drift_compensated_{axis}_500s_n",
+            _mn,
+            "-",
+            "reduction {:.0f}x".format(s["drift_reduction_500s"][i])
+            if "drift_reduction_500s" in s
+            else "",
+        )
     row(
         "drift x / y after warm-up",
         "drift_warm_x_500s_n",
