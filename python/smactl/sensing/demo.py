@@ -25,7 +25,7 @@ from smactl.daq.shaft import (
     stretch_test,
 )
 from smactl.sensing import pipeline, report
-from smactl.sensing.files import CalibrationFile
+from smactl.sensing.files import CalibrationFile, jsonable
 from smactl.sensing.logs import SensingLogWriter, read_log
 
 
@@ -229,19 +229,7 @@ def run_sensing_demo(
         },
     }
     (out / "sensing-metrics.json").write_text(
-        json.dumps(_jsonable(metrics), indent=2, allow_nan=True) + "\n"
+        json.dumps(jsonable(metrics, nonfinite_to_none=False), indent=2, allow_nan=True) + "\n"
     )
     (out / "sensing-report.md").write_text(report.markdown(summary, figs))
     return metrics
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    return x

@@ -114,8 +114,8 @@ class CalibrationFile:
                 "state_at_offsets": list(self.drift.state_at_offsets),
             },
             "sections": self.sections,
-            "fit": _jsonable(self.fit),
-            "provenance": _jsonable(self.provenance),
+            "fit": jsonable(self.fit),
+            "provenance": jsonable(self.provenance),
         }
 
     def to_json(self) -> str:
@@ -132,17 +132,18 @@ class CalibrationFile:
         tmp.replace(path)
 
 
-def _jsonable(x: Any) -> Any:
-    """Arrays to lists, non-finite floats to None, recursively."""
+def jsonable(x: Any, nonfinite_to_none: bool = True) -> Any:
+    """Arrays and numpy scalars to plain lists and numbers, keys to strings, recursively; with
+    `nonfinite_to_none`, nan and inf to None (strict JSON), else kept (`allow_nan` output)."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v, nonfinite_to_none) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v, nonfinite_to_none) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist(), nonfinite_to_none)
     if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    if isinstance(x, float) and not math.isfinite(x):
+        return jsonable(x.item(), nonfinite_to_none)
+    if nonfinite_to_none and isinstance(x, float) and not math.isfinite(x):
         return None
     return x
 
