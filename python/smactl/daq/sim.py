@@ -31,7 +31,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, cast
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -44,6 +44,23 @@ if TYPE_CHECKING:
 
 _SEED_MIX = 0x9E3779B97F4A7C15
 _U64 = (1 << 64) - 1
+_T = TypeVar("_T")
+
+
+def _check_keys(cls: type[Any], m: Mapping[str, Any], owner: str, what: str) -> None:
+    """Refuses the keys of a config table `m` that are not fields of the dataclass `cls`."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(m) - known)
+    if unknown:
+        raise DaqError(
+            f"sim: {owner}: unknown {what} setting(s) {unknown}, expected some of {sorted(known)}"
+        )
+
+
+def _or_none(m: Mapping[str, Any], key: str, convert: Callable[[Any], _T]) -> _T | None:
+    """`convert(m[key])`, or None when the key is missing or None."""
+    value = m.get(key)
+    return None if value is None else convert(value)
 
 
 @dataclass(frozen=True)
@@ -65,17 +82,11 @@ class PlantConfig:
     @classmethod
     def from_mapping(cls, name: str, m: Mapping[str, Any]) -> PlantConfig:
         """From a plain mapping (a config file table); unknown keys are errors."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(m) - known)
-        if unknown:
-            raise DaqError(
-                f"sim: actuator '{name}': unknown plant setting(s) {unknown}, "
-                f"expected some of {sorted(known)}"
-            )
+        _check_keys(cls, m, f"actuator '{name}'", "plant")
         return cls(
             preset=str(m.get("preset", "flexinol_90c")),
-            params=dict(m["params"]) if m.get("params") is not None else None,
-            seed=int(m["seed"]) if m.get("seed") is not None else None,
+            params=_or_none(m, "params", dict),
+            seed=_or_none(m, "seed", int),
             cooling=tuple(tuple(float(x) for x in e) for e in m.get("cooling", ())),
             load=tuple((float(t), float(d)) for t, d in m.get("load", ())),
         )
@@ -204,20 +215,14 @@ class SensorPlantConfig:
     @classmethod
     def from_mapping(cls, name: str, m: Mapping[str, Any]) -> SensorPlantConfig:
         """From a plain mapping (a config file table); unknown keys are errors."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(m) - known)
-        if unknown:
-            raise DaqError(
-                f"sim: sensor '{name}': unknown shaft setting(s) {unknown}, "
-                f"expected some of {sorted(known)}"
-            )
+        _check_keys(cls, m, f"sensor '{name}'", "shaft")
         load = m.get("load", "none")
         if not isinstance(load, str):
             load = tuple(float(x) for x in load)
         d = cls()
         return cls(
-            params=dict(m["params"]) if m.get("params") is not None else None,
-            seed=int(m["seed"]) if m.get("seed") is not None else None,
+            params=_or_none(m, "params", dict),
+            seed=_or_none(m, "seed", int),
             load=load,
             lever_m=float(m.get("lever_m", d.lever_m)),
             load_start_s=float(m.get("load_start_s", d.load_start_s)),
@@ -643,12 +648,9 @@ class SimBackend:
         self._t += dt
 
 
+#: A plant step's keys that are `ActuatorSample`'s fields (the same names).
+_SAMPLE_KEYS = tuple(f.name for f in fields(ActuatorSample))
+
+
 def _to_sample(s: Mapping[str, Any]) -> ActuatorSample:
-    return ActuatorSample(
-        t=s["t"],
-        strain=s["strain"],
-        current_a=s["current_a"],
-        voltage_v=s["voltage_v"],
-        strain_true=s["strain_true"],
-        temperature_true_c=s["temperature_true_c"],
-    )
+    return ActuatorSample(**{k: s[k] for k in _SAMPLE_KEYS})
