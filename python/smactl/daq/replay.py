@@ -385,15 +385,22 @@ class ReplayBackend:
                 ends += [t for t in (_float(m.get("t")) for m in msgs) if math.isfinite(t)]
         return max(ends)
 
+    def _not_in_log(self, kind: str, source: str, name: str, rest: str) -> DaqError:
+        """The error for a channel `source` (looked up as `name`) that the log lacks; `rest`
+        says what the log has instead."""
+        via = f" (mapped from {name!r})" if source != name else ""
+        return DaqError(f"replay: {kind} {source!r}{via} is not in {self.path}{rest}")
+
     def _track(self, name: str) -> _Track:
         source = self.actuator_map.get(name, name)
         a = self.run.actuators.get(source)
         if a is None:
-            via = f" (mapped from {name!r})" if source != name else ""
-            raise DaqError(
-                f"replay: actuator {source!r}{via} is not in {self.path}; the log has "
-                f"{self.log_actuators} (map names with [daq.options] actuators = "
-                f'{{ {name} = "..." }})'
+            raise self._not_in_log(
+                "actuator",
+                source,
+                name,
+                f"; the log has {self.log_actuators} (map names with [daq.options] actuators = "
+                f'{{ {name} = "..." }})',
             )
         s = a.state
         # Only periods whose state message was logged (a cut log may hold a lone control).
@@ -412,11 +419,12 @@ class ReplayBackend:
         source = self.sensor_map.get(name, name)
         msgs = self.run.other.get(f"{_SENSOR_PREFIX}{source}{_SENSOR_SUFFIX}")
         if msgs is None:
-            via = f" (mapped from {name!r})" if source != name else ""
-            raise DaqError(
-                f"replay: sensor channel {source!r}{via} is not in {self.path} (no "
-                f"{_SENSOR_PREFIX}{source}{_SENSOR_SUFFIX}); the log has sensor channels "
-                f"{self.log_sensors} (map names with [daq.options] sensors)"
+            raise self._not_in_log(
+                "sensor channel",
+                source,
+                name,
+                f" (no {_SENSOR_PREFIX}{source}{_SENSOR_SUFFIX}); the log has sensor channels "
+                f"{self.log_sensors} (map names with [daq.options] sensors)",
             )
         rows = [(_float(m.get("t")), m) for m in msgs]
         rows = sorted((r for r in rows if math.isfinite(r[0])), key=lambda r: r[0])
