@@ -175,11 +175,11 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             notes="0.1 Hz sines at offsets 30, 50, 70 %",
         )
     if name == "sine-0.05hz-disturbed":
-        return Experiment(
-            name,
-            170.0,
-            _sine(0.5, 0.35, 0.05, 10.0),
-            lead_in_s=10.0,
+        # The 0.05 Hz sine, longer, under the disturbances.
+        return replace(
+            define("sine-0.05hz"),
+            name=name,
+            duration_s=170.0,
             # x1.2 on the mean: at the plant's TUBE_REMOVED_FACTOR (1.6) the wire cannot reach
             # the sine's hot end at 500 mA (steady strain 0.0136 against a setpoint of 0.0096
             # on flexinol_90c), and at x1.3 the oracle's floor is 0.0015, above the thesis's
