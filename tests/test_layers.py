@@ -21,7 +21,10 @@ PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
 
 def _layers() -> list[str]:
     config = tomllib.loads(PYPROJECT.read_text())["tool"]["importlinter"]
-    (contract,) = [c for c in config["contracts"] if c["type"] == "layers"]
+    # The package's layers; the other layers contracts order modules inside one package.
+    (contract,) = [
+        c for c in config["contracts"] if c["type"] == "layers" and "containers" not in c
+    ]
     return contract["layers"]
 
 

@@ -1,0 +1,95 @@
+"""What an identification log holds besides its samples' values: the `run` metadata's
+experiment, the topics and JSON schemas of the per-period state and of the phase markers, and
+the `identify.json` attachment. `run` writes logs in this format, `data` reads them back."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+from smactl import _core
+from smactl.mcaplog import ACTUATOR_STATE, LogAttachment
+from smactl.model.identify.schedule import PHASES, IdentifySettings
+
+#: `experiment` of the log's `run` metadata.
+EXPERIMENT = "identification"
+#: Name of the attachment that holds the settings, thermal parameters and backend description.
+ATTACHMENT = "identify.json"
+ATTACHMENT_FORMAT = "smactl-identify"
+ATTACHMENT_VERSION = 1
+
+
+def marker_topic(actuator: str) -> str:
+    """The topic of the phase markers of `actuator`."""
+    return f"/sma/{actuator}/identify"
+
+
+def state_topic(actuator: str) -> str:
+    """The topic of the per-period state of `actuator`."""
+    return f"/sma/{actuator}/state"
+
+
+#: JSON schema of the phase markers (Foxglove-compatible: one type per field).
+MARKER_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "smactl.IdentifyPhase",
+    "description": "Identification: a phase of the current schedule begins at sample k.",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "seconds since the run began"},
+        "k": {"type": "integer", "description": "index of the first sample of the phase"},
+        "curve": {"type": "string", "description": "fod | foa (left out: not a curve's phase)"},
+        "index": {"type": "integer", "description": "the curve's index in its family"},
+        "level_a": {
+            "type": "number",
+            "description": "the curve's reversal current, A (left out: not a curve's phase)",
+        },
+        "phase": {"type": "string", "description": " | ".join(PHASES)},
+        "current_a": {"type": "number", "description": "commanded current at the phase end, A"},
+        "samples": {"type": "integer", "description": "periods in the phase"},
+    },
+    "required": ["t", "k", "index", "phase", "current_a", "samples"],
+    "additionalProperties": True,
+}
+
+
+#: JSON schema of an identification log's `/sma/ID/state`: the record's state fields (SPEC
+#: section 6) and the three an open-loop identification adds per sample.
+STATE_SCHEMA: dict[str, Any] = {
+    **ACTUATOR_STATE,
+    "title": "smactl.IdentifyState",
+    "description": "One sample of an identification run: the record's state fields and the "
+    "sample's index and currents.",
+    "properties": {
+        **ACTUATOR_STATE["properties"],
+        "k": {"type": "integer", "description": "the sample's index in the run"},
+        "command_a": {
+            "type": "number",
+            "description": "current commanded at this sample, for the next period [A]",
+        },
+        "applied_a": {
+            "type": "number",
+            "description": "current that flowed during the period before this sample [A]",
+        },
+    },
+    "required": [*ACTUATOR_STATE["required"], "k", "command_a", "applied_a"],
+}
+
+
+def settings_attachment(
+    settings: IdentifySettings,
+    thermal: _core.ThermalParams,
+    actuator: str,
+    backend: Mapping[str, Any] | None = None,
+) -> LogAttachment:
+    """The `identify.json` attachment: settings, thermal parameters, actuator and backend."""
+    doc = {
+        "format": ATTACHMENT_FORMAT,
+        "version": ATTACHMENT_VERSION,
+        "actuator": actuator,
+        "settings": settings.to_dict(),
+        "thermal": json.loads(thermal.to_json()),
+        "backend": dict(backend or {}),
+    }
+    return LogAttachment(ATTACHMENT, json.dumps(doc, indent=1).encode(), "application/json")
