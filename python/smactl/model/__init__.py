@@ -3,7 +3,7 @@
 - `files`: model files (SPEC section 4), read, validated (by the core) and written.
 - `identify`: the identification experiment on a DAQ backend, its log, and the fit of a model
   from it (`smactl.identify` is its documented name); a package, one module per part
-  (`schedule`, `thermal`, `logformat`, `data`, `curves`, `openloop`, `fitting`, `run`; its
+  (`schedule`, `thermal`, `logfile`, `data`, `curves`, `openloop`, `fitting`, `run`; its
   `__init__` says what each does and re-exports their names).
 
 May import: `smactl._core`, `smactl.analysis`, `smactl.config`, `smactl.daq`, the MCAP logs

@@ -7,8 +7,8 @@ documented name; every name below is re-exported here, from the module that does
   (`protocol`), the latent-heat check's steps among them.
 - `thermal`: the thermal parameters (`thermal_for_wire`, `thermal_for_plant`, ...), the current
   range carried to a wire (`current_range`), the temperature estimate (`estimate_temperatures`).
-- `logformat`: what the log holds: experiment, topics and schemas, the `identify.json`
-  attachment.
+- `logfile`: what the log holds (experiment, topics and schemas, the `identify.json`
+  attachment) and a new one opened for writing, losslessly (`open_log`).
 - `data`: a run's data (`IdentificationData`, `Marker`) and reading it back from its log
   (`read_identification_log`).
 - `curves`: the run cut into its FOR curves (`extract_curves`) on the fit's temperatures
@@ -20,7 +20,7 @@ documented name; every name below is re-exported here, from the module that does
 - `run`: the protocol run on a backend (`run_identification`), recorded and fitted
   (`identify`), on a simulated wire (`identify_simulated`).
 
-Each imports only the ones listed before it (`logformat` and `thermal`, `curves` and `openloop`
+Each imports only the ones listed before it (`logfile` and `thermal`, `curves` and `openloop`
 not each other): the second layers contract of pyproject's `[tool.importlinter]`.
 The command line is `smactl.cli.commands.identify`.
 """
@@ -44,13 +44,14 @@ from smactl.model.identify.fitting import (
     load_default_model,
     train_settings,
 )
-from smactl.model.identify.logformat import (
+from smactl.model.identify.logfile import (
     ATTACHMENT,
     ATTACHMENT_FORMAT,
     ATTACHMENT_VERSION,
     EXPERIMENT,
     MARKER_SCHEMA,
     STATE_SCHEMA,
+    LogFn,
     marker_topic,
     settings_attachment,
     state_topic,
@@ -67,7 +68,6 @@ from smactl.model.identify.openloop import (
 )
 from smactl.model.identify.run import (
     Identification,
-    LogFn,
     identify,
     identify_simulated,
     run_identification,

@@ -15,7 +15,7 @@ import numpy as np
 from smactl import _core
 from smactl.mcaplog import LogContents, read_log
 from smactl.model.identify.errors import IdentifyError
-from smactl.model.identify.logformat import (
+from smactl.model.identify.logfile import (
     ATTACHMENT,
     ATTACHMENT_FORMAT,
     ATTACHMENT_VERSION,

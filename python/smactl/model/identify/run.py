@@ -22,44 +22,13 @@ import numpy as np
 from smactl import _core
 from smactl.daq.base import DaqBackend
 from smactl.daq.sim import PlantConfig, SimBackend
-from smactl.mcaplog import LogAttachment, McapLogger, run_metadata
+from smactl.mcaplog import LogAttachment
 from smactl.model.identify.data import IdentificationData, Marker
 from smactl.model.identify.errors import IdentifyError
 from smactl.model.identify.fitting import fit
-from smactl.model.identify.logformat import (
-    EXPERIMENT,
-    MARKER_SCHEMA,
-    STATE_SCHEMA,
-    marker_topic,
-    settings_attachment,
-    state_topic,
-)
+from smactl.model.identify.logfile import LogFn, marker_topic, open_log, state_topic
 from smactl.model.identify.schedule import IdentifySettings, protocol
 from smactl.model.identify.thermal import current_range, thermal_for_plant
-
-#: A logging sink: `log(topic, message)`.
-LogFn = Callable[[str, Mapping[str, Any]], None]
-
-#: Logger queue capacity (messages) during identification.
-_QUEUE = 1 << 15
-
-
-def _lossless(logger: McapLogger, queue_size: int) -> LogFn:
-    """A log function that never loses a message: every 1024 messages, when the logger's queue
-    is more than half full, it waits for the writer (`flush`). Identification must keep every
-    sample, and on a simulated backend nothing else waits for us; the queue therefore never
-    fills, so nothing is dropped (or counted as dropped)."""
-    count = 0
-
-    def log(topic: str, msg: Mapping[str, Any]) -> None:
-        nonlocal count
-        count += 1
-        if count % 1024 == 0 and logger.stats()["queued"] > queue_size // 2:
-            logger.flush(timeout=60.0)
-        if not logger.log(topic, msg):
-            raise OSError(f"log writer failed: {logger.error or 'message dropped'}")
-
-    return log
 
 
 def run_identification(
@@ -218,35 +187,14 @@ def identify(
     every sample and phase, losslessly, and the fitted model as `model.json`. The model's
     provenance names the log (file name only), so `fit_from_log` on it gives the same file."""
     info = dict(backend_info or {})
-    logger = None
-    if log_path is not None:
-        meta = run_metadata(
-            str(info.get("name", "unknown")),
-            experiment=EXPERIMENT,
-            actuator=actuator,
-            **{k: v for k, v in info.items() if k != "name"},
-        )
-        logger = McapLogger(
-            log_path,
-            run=meta,
-            attachments=[settings_attachment(settings, thermal, actuator, info), *attachments],
-            queue_size=_QUEUE,
-            extra_topics={
-                marker_topic(actuator): MARKER_SCHEMA,
-                state_topic(actuator): STATE_SCHEMA,
-            },
-        )
+    logger, log = (
+        (None, None)
+        if log_path is None
+        else open_log(log_path, settings, thermal, actuator, info, attachments)
+    )
     try:
         t0 = time.perf_counter()
-        data = run_identification(
-            daq,
-            actuator,
-            settings,
-            thermal,
-            _lossless(logger, _QUEUE) if logger else None,
-            progress,
-            info,
-        )
+        data = run_identification(daq, actuator, settings, thermal, log, progress, info)
         t1 = time.perf_counter()
         prov = {"log": Path(log_path).name} if log_path is not None else {}
         model = fit(data, prov, workers=workers)

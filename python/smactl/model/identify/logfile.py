@@ -1,16 +1,24 @@
-"""What an identification log holds besides its samples' values: the `run` metadata's
-experiment, the topics and JSON schemas of the per-period state and of the phase markers, and
-the `identify.json` attachment. `run` writes logs in this format, `data` reads them back."""
+"""The identification log: what it holds besides its samples' values (the `run` metadata's
+experiment, the topics and JSON schemas of the per-period state and of the phase markers, the
+`identify.json` attachment), and a new one opened with them for writing, losslessly
+(`open_log`). `run` writes the messages, `data` reads a log back."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from smactl import _core
-from smactl.mcaplog import ACTUATOR_STATE, LogAttachment
+from smactl.mcaplog import ACTUATOR_STATE, LogAttachment, McapLogger, run_metadata
 from smactl.model.identify.schedule import PHASES, IdentifySettings
+
+#: A logging sink: `log(topic, message)`.
+LogFn = Callable[[str, Mapping[str, Any]], None]
+
+#: Logger queue capacity (messages) during identification.
+_QUEUE = 1 << 15
 
 #: `experiment` of the log's `run` metadata.
 EXPERIMENT = "identification"
@@ -93,3 +101,52 @@ def settings_attachment(
         "backend": dict(backend or {}),
     }
     return LogAttachment(ATTACHMENT, json.dumps(doc, indent=1).encode(), "application/json")
+
+
+def open_log(
+    path: str | Path,
+    settings: IdentifySettings,
+    thermal: _core.ThermalParams,
+    actuator: str,
+    info: Mapping[str, Any],
+    attachments: Sequence[LogAttachment] = (),
+) -> tuple[McapLogger, LogFn]:
+    """A new identification log at `path` (refused if the file exists) and the log function
+    that writes to it without losing a message: `run` metadata with experiment
+    "identification" and the backend's `info`, the `identify.json` attachment (plus
+    `attachments`), and the schemas of the two topics."""
+    meta = run_metadata(
+        str(info.get("name", "unknown")),
+        experiment=EXPERIMENT,
+        actuator=actuator,
+        **{k: v for k, v in info.items() if k != "name"},
+    )
+    logger = McapLogger(
+        path,
+        run=meta,
+        attachments=[settings_attachment(settings, thermal, actuator, info), *attachments],
+        queue_size=_QUEUE,
+        extra_topics={
+            marker_topic(actuator): MARKER_SCHEMA,
+            state_topic(actuator): STATE_SCHEMA,
+        },
+    )
+    return logger, _lossless(logger, _QUEUE)
+
+
+def _lossless(logger: McapLogger, queue_size: int) -> LogFn:
+    """A log function that never loses a message: every 1024 messages, when the logger's queue
+    is more than half full, it waits for the writer (`flush`). Identification must keep every
+    sample, and on a simulated backend nothing else waits for us; the queue therefore never
+    fills, so nothing is dropped (or counted as dropped)."""
+    count = 0
+
+    def log(topic: str, msg: Mapping[str, Any]) -> None:
+        nonlocal count
+        count += 1
+        if count % 1024 == 0 and logger.stats()["queued"] > queue_size // 2:
+            logger.flush(timeout=60.0)
+        if not logger.log(topic, msg):
+            raise OSError(f"log writer failed: {logger.error or 'message dropped'}")
+
+    return log
