@@ -98,12 +98,55 @@ def read_identification_log(path: str | Path) -> IdentificationData:
         contents = read_log(p)
     except OSError as e:
         raise IdentifyError(f"{p}: cannot read log: {e.strerror or e}") from e
+    doc = _attachment(p, contents)
+    settings = IdentifySettings.from_mapping(doc["settings"])
+    thermal = thermal_from_json(json.dumps(doc["thermal"]), f"{p}: {ATTACHMENT}: thermal")
+    actuator = str(doc["actuator"])
+    states = contents.topic(state_topic(actuator))
+    marks = contents.topic(marker_topic(actuator))
+    if not states or not marks:
+        raise IdentifyError(
+            f"{p}: no samples of actuator {actuator!r} on {state_topic(actuator)} and "
+            f"{marker_topic(actuator)}"
+        )
+    # Said after each refusal the assumed settings may have caused.
+    assumed = (
+        " (no identify.json: default settings and Table 2.1 assumed)"
+        if contents.attachments.get(ATTACHMENT) is None
+        else ""
+    )
+    _check_samples(p, contents, states, settings, assumed)
+    n = len(states)
+
+    def col(key: str) -> np.ndarray:
+        return np.fromiter((_num(m.get(key)) for m in states), dtype=float, count=n)
+
+    data = IdentificationData(
+        settings=settings,
+        thermal=thermal,
+        actuator=actuator,
+        markers=_markers(p, marks, actuator),
+        t=col("t"),
+        applied_a=col("applied_a"),
+        resistance_ohm=col("resistance_ohm"),
+        strain=col("strain"),
+        temperature_c=col("temperature_c"),
+        strain_true=col("strain_true"),
+        temperature_true_c=col("temperature_true_c"),
+        backend=dict(doc.get("backend") or {}),
+    )
+    _check_temperatures(p, data, assumed)
+    return data
+
+
+def _attachment(p: Path, contents: LogContents) -> dict[str, Any]:
+    """The log's `identify.json` (or `_default_attachment`), refused unless it is one of this
+    format and version."""
     raw = contents.attachments.get(ATTACHMENT)
-    run = contents.metadata.get("run", {})
     if raw is None:
         doc = _default_attachment(contents)
         if doc is None:
-            what = run.get("experiment", "no experiment")
+            what = contents.metadata.get("run", {}).get("experiment", "no experiment")
             raise IdentifyError(
                 f"{p}: not an identification log (no {ATTACHMENT} attachment; run: {what})"
             )
@@ -117,17 +160,17 @@ def read_identification_log(path: str | Path) -> IdentificationData:
             f"{p}: {ATTACHMENT}: expected format {ATTACHMENT_FORMAT} version "
             f"{ATTACHMENT_VERSION}, got {doc.get('format')!r} version {doc.get('version')!r}"
         )
-    settings = IdentifySettings.from_mapping(doc["settings"])
-    thermal = thermal_from_json(json.dumps(doc["thermal"]), f"{p}: {ATTACHMENT}: thermal")
-    actuator = str(doc["actuator"])
-    states = contents.topic(state_topic(actuator))
-    marks = contents.topic(marker_topic(actuator))
-    if not states or not marks:
-        raise IdentifyError(
-            f"{p}: no samples of actuator {actuator!r} on {state_topic(actuator)} and "
-            f"{marker_topic(actuator)}"
-        )
-    assumed = " (no identify.json: default settings and Table 2.1 assumed)" if raw is None else ""
+    return doc
+
+
+def _check_samples(
+    p: Path,
+    contents: LogContents,
+    states: list[dict[str, Any]],
+    settings: IdentifySettings,
+    assumed: str,
+) -> None:
+    """Refuses state messages that are not every sample of the protocol once, in order."""
     n = len(states)
     if any(not isinstance(m.get("k"), int) for m in states):
         raise IdentifyError(
@@ -147,11 +190,11 @@ def read_identification_log(path: str | Path) -> IdentificationData:
             + assumed
         )
 
-    def col(key: str) -> np.ndarray:
-        return np.fromiter((_num(m.get(key)) for m in states), dtype=float, count=n)
 
+def _markers(p: Path, marks: list[dict[str, Any]], actuator: str) -> list[Marker]:
+    """The phase markers of the log's marker messages."""
     try:
-        markers = [
+        return [
             Marker(
                 int(m["k"]),
                 m.get("curve"),
@@ -164,21 +207,14 @@ def read_identification_log(path: str | Path) -> IdentificationData:
         ]
     except (KeyError, TypeError, ValueError) as e:
         raise IdentifyError(f"{p}: a phase marker on {marker_topic(actuator)} lacks {e}") from e
-    data = IdentificationData(
-        settings=settings,
-        thermal=thermal,
-        actuator=actuator,
-        markers=markers,
-        t=col("t"),
-        applied_a=col("applied_a"),
-        resistance_ohm=col("resistance_ohm"),
-        strain=col("strain"),
-        temperature_c=col("temperature_c"),
-        strain_true=col("strain_true"),
-        temperature_true_c=col("temperature_true_c"),
-        backend=dict(doc.get("backend") or {}),
+
+
+def _check_temperatures(p: Path, data: IdentificationData, assumed: str) -> None:
+    """Refuses recorded temperatures the recorded thermal parameters do not give bit for bit
+    (the log was written by something else, or the settings were assumed wrongly)."""
+    again = estimate_temperatures(
+        data.thermal, data.settings.ts, data.applied_a, data.resistance_ohm
     )
-    again = estimate_temperatures(thermal, settings.ts, data.applied_a, data.resistance_ohm)
     if not np.array_equal(again, data.temperature_c):
         bad = int(np.argmax(again != data.temperature_c))
         raise IdentifyError(
@@ -186,4 +222,3 @@ def read_identification_log(path: str | Path) -> IdentificationData:
             f"thermal model's ({again[bad]}): the log was not written by this identification"
             + assumed
         )
-    return data

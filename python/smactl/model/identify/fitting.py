@@ -131,14 +131,7 @@ def _fit_with(
     for c, entry in zip(curves, fitted, strict=True):
         tables[c.kind].append(entry)
     for kind, tab in tables.items():
-        tab.sort(key=lambda c: c["level_current_a"])
-        for a, b in itertools.pairwise(tab):
-            if not b["level_c"] > a["level_c"]:
-                raise IdentifyError(
-                    f"{kind.upper()} levels do not increase: {a['level_c']:.3f} C at "
-                    f"{a['level_current_a']:.4f} A, then {b['level_c']:.3f} C at "
-                    f"{b['level_current_a']:.4f} A (reversal currents too close?)"
-                )
+        _sort_levels(kind, tab)
     prov: dict[str, Any] = {
         "tool": "smactl identify",
         "smactl_version": _core.__version__,
@@ -155,6 +148,19 @@ def _fit_with(
         return build_model(th, tables["foa"], tables["fod"], prov)
     except ValueError as e:
         raise IdentifyError(f"the identified model does not validate: {e}") from e
+
+
+def _sort_levels(kind: str, table: list[dict[str, Any]]) -> None:
+    """Sorts one family's curve entries by reversal current; refuses levels that do not
+    increase strictly with it (see `fit`)."""
+    table.sort(key=lambda c: c["level_current_a"])
+    for a, b in itertools.pairwise(table):
+        if not b["level_c"] > a["level_c"]:
+            raise IdentifyError(
+                f"{kind.upper()} levels do not increase: {a['level_c']:.3f} C at "
+                f"{a['level_current_a']:.4f} A, then {b['level_c']:.3f} C at "
+                f"{b['level_current_a']:.4f} A (reversal currents too close?)"
+            )
 
 
 def fit_from_log(

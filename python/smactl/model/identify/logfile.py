@@ -6,13 +6,15 @@ experiment, the topics and JSON schemas of the per-period state and of the phase
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from smactl import _core
+from smactl.daq.base import ActuatorSample
 from smactl.mcaplog import ACTUATOR_STATE, LogAttachment, McapLogger, run_metadata
-from smactl.model.identify.schedule import PHASES, IdentifySettings
+from smactl.model.identify.schedule import PHASES, Block, IdentifySettings
 
 #: A logging sink: `log(topic, message)`.
 LogFn = Callable[[str, Mapping[str, Any]], None]
@@ -24,6 +26,7 @@ _QUEUE = 1 << 15
 EXPERIMENT = "identification"
 #: Name of the attachment that holds the settings, thermal parameters and backend description.
 ATTACHMENT = "identify.json"
+#: The attachment's `format` and `version`: a log is read back only if both match.
 ATTACHMENT_FORMAT = "smactl-identify"
 ATTACHMENT_VERSION = 1
 
@@ -83,6 +86,50 @@ STATE_SCHEMA: dict[str, Any] = {
     },
     "required": [*ACTUATOR_STATE["required"], "k", "command_a", "applied_a"],
 }
+
+
+def marker_message(block: Block, k: int, ts: float) -> dict[str, Any]:
+    """The phase marker (`MARKER_SCHEMA`) of `block`, run from sample `k` on."""
+    return {
+        "t": k * ts,
+        "k": k,
+        "curve": block.curve,
+        "index": block.index,
+        "level_a": block.level_a,
+        "phase": block.phase,
+        "current_a": float(block.currents[-1]),
+        "samples": len(block.currents),
+    }
+
+
+def state_message(
+    k: int,
+    t: float,
+    a: ActuatorSample,
+    temperature_c: float,
+    mode: str,
+    command_a: float,
+    applied_a: float,
+) -> dict[str, Any]:
+    """The state (`STATE_SCHEMA`) of sample `k` at `t`: what the backend measured (`a`), the
+    temperature estimate, the schedule's `mode`, the current commanded now and the one that
+    flowed before. An open-loop run predicts nothing and has no setpoint."""
+    return {
+        "t": t,
+        "k": k,
+        "current_a": a.current_a,
+        "voltage_v": a.voltage_v,
+        "resistance_ohm": a.resistance_ohm,
+        "strain": a.strain,
+        "temperature_c": temperature_c,
+        "strain_pred": math.nan,
+        "setpoint": math.nan,
+        "mode": mode,
+        "strain_true": a.strain_true,
+        "temperature_true_c": a.temperature_true_c,
+        "command_a": command_a,
+        "applied_a": applied_a,
+    }
 
 
 def settings_attachment(

@@ -20,15 +20,22 @@ from typing import Any
 import numpy as np
 
 from smactl import _core
-from smactl.daq.base import DaqBackend
+from smactl.daq.base import ActuatorSample, DaqBackend, Sample
 from smactl.daq.sim import PlantConfig, SimBackend
 from smactl.mcaplog import LogAttachment
 from smactl.model.identify.data import IdentificationData, Marker
 from smactl.model.identify.errors import IdentifyError
 from smactl.model.identify.fitting import fit
-from smactl.model.identify.logfile import LogFn, marker_topic, open_log, state_topic
+from smactl.model.identify.logfile import (
+    LogFn,
+    marker_message,
+    marker_topic,
+    open_log,
+    state_message,
+    state_topic,
+)
 from smactl.model.identify.schedule import IdentifySettings, protocol
-from smactl.model.identify.thermal import current_range, thermal_for_plant
+from smactl.model.identify.thermal import current_range, heat_step, thermal_for_plant
 
 
 def run_identification(
@@ -57,7 +64,6 @@ def run_identification(
     cols = {n: np.full(total, math.nan) for n in ("t", "u", "r", "y", "temp", "y_true", "T_true")}
     markers: list[Marker] = []
     state_t, mark_t = state_topic(actuator), marker_topic(actuator)
-    step, r_model = thermal.step, thermal.resistance_ohm
     temp, u_prev = thermal.ambient_c, 0.0
     every = max(1, round(1.0 / ts))
     hardware = bool(daq.hardware)
@@ -70,37 +76,16 @@ def run_identification(
             # by it).
             mode = f"identify-{b.curve}-{b.index}" if b.curve else "identify"
             if log:
-                log(
-                    mark_t,
-                    {
-                        "t": k * ts,
-                        "k": k,
-                        "curve": b.curve,
-                        "index": b.index,
-                        "level_a": b.level_a,
-                        "phase": b.phase,
-                        "current_a": float(b.currents[-1]),
-                        "samples": len(b.currents),
-                    },
-                )
+                log(mark_t, marker_message(b, k, ts))
             for u in b.currents.tolist():
-                if hardware:
-                    late = clock() - (start + k * ts)
-                    if late < 0.0:
-                        sleep(-late)
-                    elif late > ts:
-                        overruns += 1
+                if hardware and _wait(start + k * ts, ts, clock, sleep):
+                    overruns += 1
                 sample = daq.read()
-                a = sample.actuators.get(actuator)
-                if a is None:
-                    raise IdentifyError(
-                        f"the backend has no actuator {actuator!r} (it has "
-                        f"{sorted(sample.actuators)})"
-                    )
+                a = _actuator(sample, actuator)
                 if k == 0:
                     t0_sample = sample.t
                 r = a.resistance_ohm
-                t_next = step(temp, u_prev, r if (math.isfinite(r) and r > 0.0) else r_model, ts)
+                t_next = heat_step(thermal, temp, u_prev, r, ts)
                 if math.isfinite(t_next):
                     temp = t_next
                 tk = (sample.t - t0_sample) if hardware else k * ts
@@ -108,25 +93,7 @@ def run_identification(
                 for col, v in zip(cols.values(), row, strict=True):
                     col[k] = v
                 if log:
-                    log(
-                        state_t,
-                        {
-                            "t": tk,
-                            "k": k,
-                            "current_a": a.current_a,
-                            "voltage_v": a.voltage_v,
-                            "resistance_ohm": r,
-                            "strain": a.strain,
-                            "temperature_c": temp,
-                            "strain_pred": math.nan,
-                            "setpoint": math.nan,
-                            "mode": mode,
-                            "strain_true": a.strain_true,
-                            "temperature_true_c": a.temperature_true_c,
-                            "command_a": u,
-                            "applied_a": u_prev,
-                        },
-                    )
+                    log(state_t, state_message(k, tk, a, temp, mode, u, u_prev))
                 daq.command({actuator: u})
                 u_prev = u
                 if not hardware:
@@ -135,11 +102,7 @@ def run_identification(
                 if progress and (k % every == 0 or k == total):
                     progress(k, total)
     finally:
-        try:
-            daq.command({actuator: 0.0})
-        except Exception:  # the DAQ's own failure is already propagating
-            if k == total:
-                raise
+        _zero_current(daq, actuator, k == total)
     return IdentificationData(
         settings=settings,
         thermal=thermal,
@@ -155,6 +118,37 @@ def run_identification(
         backend=dict(backend_info or {}),
         overruns=overruns,
     )
+
+
+def _wait(
+    deadline: float, ts: float, clock: Callable[[], float], sleep: Callable[[float], None]
+) -> bool:
+    """Sleeps until `deadline` on `clock`; True if it had passed by more than a period (an
+    overrun). Deadlines are absolute, so a late period does not shift the ones after it."""
+    late = clock() - deadline
+    if late < 0.0:
+        sleep(-late)
+    return late > ts
+
+
+def _actuator(sample: Sample, actuator: str) -> ActuatorSample:
+    """The sample of `actuator`, refused when the backend has none."""
+    a = sample.actuators.get(actuator)
+    if a is None:
+        raise IdentifyError(
+            f"the backend has no actuator {actuator!r} (it has {sorted(sample.actuators)})"
+        )
+    return a
+
+
+def _zero_current(daq: DaqBackend, actuator: str, finished: bool) -> None:
+    """Commands zero current, at the end and on any error. Its own failure is raised after a
+    finished run only: otherwise the DAQ's failure that stopped the run is already propagating."""
+    try:
+        daq.command({actuator: 0.0})
+    except Exception:
+        if finished:
+            raise
 
 
 @dataclass

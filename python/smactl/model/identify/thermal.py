@@ -111,6 +111,13 @@ def thermal_from_json(text: str, source: str = "thermal parameters") -> _core.Th
         raise IdentifyError(f"{source}: {e}") from e
 
 
+def heat_step(thermal: _core.ThermalParams, t: float, u: float, r: float, ts: float) -> float:
+    """One period of the heat-only estimate, as the controller steps it: from `t` after `u`
+    flowed, with the measured V/I `r`, or the model's resistance where `r` is not finite and
+    positive (a backend without V/I). Not finite where the step is not (the caller keeps `t`)."""
+    return thermal.step(t, u, r if (math.isfinite(r) and r > 0.0) else thermal.resistance_ohm, ts)
+
+
 def estimate_temperatures(
     thermal: _core.ThermalParams,
     ts: float,
@@ -127,15 +134,13 @@ def estimate_temperatures(
     the strain smoothed over `LATENT_SMOOTHING_S` (zero phase: the run is recorded) and `span`
     its cold-to-hot range (`strain_span`): the same latent heat the controller takes from its
     model's strain, here from the wire's, since there is no model yet."""
-    step, r_model = thermal.step, thermal.resistance_ohm
     latent = strain is not None and thermal.latent_heat_j_per_g > 0.0
     y = _smoothed(np.asarray(strain, dtype=float), ts) if latent else None
     span = strain_span(y, applied_a) if y is not None else 0.0
     t = thermal.ambient_c
     out = np.empty(len(applied_a))
     for k, (u, r) in enumerate(zip(applied_a, resistance_ohm, strict=True)):
-        r = float(r)
-        t_next = step(t, float(u), r if (math.isfinite(r) and r > 0.0) else r_model, ts)
+        t_next = heat_step(thermal, t, float(u), float(r), ts)
         if y is not None and k > 0 and span != 0.0:
             dy = y[k] - y[k - 1]
             if math.isfinite(dy):
