@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType, Writer
@@ -412,6 +412,8 @@ def test_window_selects_periods() -> None:
         max_size=60,
     )
 )
+# Found by a non-CI run: the same times on both topics, out of order, skipped the sort.
+@example([("state", 1), ("state", 0), ("control", 1), ("control", 0)])
 def test_alignment_loses_no_sample(items: list[tuple[str, int]]) -> None:
     msgs: Messages = [
         (f"/sma/p/{kind}", {"t": 0.5 * k, "strain" if kind == "state" else "command_a": k + 0.25})

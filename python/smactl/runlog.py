@@ -300,7 +300,8 @@ def _actuator(
     state: Sequence[Mapping[str, Any]], control: Sequence[Mapping[str, Any]]
 ) -> ActuatorData:
     s, c = columns(state, STATE_KEYS), columns(control, CONTROL_KEYS)
-    if len(s["t"]) == len(c["t"]) and np.array_equal(s["t"], c["t"], equal_nan=True):
+    same = len(s["t"]) == len(c["t"]) and np.array_equal(s["t"], c["t"], equal_nan=True)
+    if same and bool(np.all(np.diff(s["t"]) >= 0)):  # a log's usual order: nothing to align
         return ActuatorData(s, c)
     ks, kc = _sample_keys(s["t"]), _sample_keys(c["t"])
     union = sorted(set(ks) | set(kc))
