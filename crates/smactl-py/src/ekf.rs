@@ -2,20 +2,13 @@
 //! with its own hysteresis memory; `ekf_settings`: the named settings presets.
 
 use crate::errors::{BindError, Result};
-use crate::preisach::npm_from;
+use crate::preisach::{branch_name, PyNpm};
 use crate::settings;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use smactl_core::ekf::{Anpm, EkfReport, EkfSettings};
 use smactl_core::preisach::{Branch, CurveTable, Memory, Npm};
 use smactl_core::Error;
-
-fn branch_name(b: Branch) -> &'static str {
-    match b {
-        Branch::Heating => "heating",
-        Branch::Cooling => "cooling",
-    }
-}
 
 fn branch_from(name: &str) -> Result<Branch> {
     match name {
@@ -92,15 +85,16 @@ impl PyAnpm {
         reversal_eps_c: f64,
         t0: Option<f64>,
     ) -> Result<Self> {
-        let npm = npm_from(
+        // The model and its memory start as `Npm(...)` does; the EKF adapts that model.
+        let PyNpm { npm, mem } = PyNpm::new(
             foa_levels,
             foa_weights,
             fod_levels,
             fod_weights,
             reversal_eps_c,
+            t0,
         )?;
         let anpm = Anpm::new(npm, settings_from(settings)?)?;
-        let mem = anpm.npm().init(t0.unwrap_or(anpm.npm().foa.levels[0]));
         Ok(Self { anpm, mem })
     }
 

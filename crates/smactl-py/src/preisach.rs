@@ -58,7 +58,7 @@ pub struct PyNpm {
 impl PyNpm {
     #[new]
     #[pyo3(signature = (foa_levels, foa_weights, fod_levels, fod_weights, reversal_eps_c=0.0, t0=None))]
-    fn new(
+    pub(crate) fn new(
         foa_levels: Vec<f64>,
         foa_weights: Vec<Vec<f64>>,
         fod_levels: Vec<f64>,
