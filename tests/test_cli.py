@@ -1,12 +1,11 @@
 """The `smactl` entry point as a user meets it: every command listed, each with --help."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 import smactl as smactl_pkg
+from daemon_helpers import smactl
 
 COMMANDS = [
     "run",
@@ -23,12 +22,6 @@ COMMANDS = [
     "sim",
     "demo",
 ]
-
-
-def smactl(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "smactl.cli", *args], capture_output=True, text=True, timeout=60
-    )
 
 
 def test_help_lists_every_command():

@@ -16,19 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from daemon_helpers import PYTHON, DaemonProc, make_config
+from daemon_logs import events, only_log, validate_all
 from smactl.mcaplog import read_log
-from test_daemon_e2e import (
-    PYTHON,
-    DaemonProc,
-    events,
-    make_config,
-    model_file,
-    only_log,
-    sockdir,
-    validate_all,
-)
-
-__all__ = ["model_file", "sockdir"]  # pytest fixtures used below
 
 LAUNCHER = textwrap.dedent(
     """

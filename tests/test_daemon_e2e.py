@@ -1,13 +1,13 @@
 """`smactl run` end to end: the daemon as a real subprocess on the simulated wire, driven by the
 real CLI and a real socket client, its MCAP log read back afterwards.
 
-The helpers at the top (`make_config`, `DaemonProc`, `model_file`, `NotifyListener`) are shared
-with the other `test_daemon_*` modules.
+The helpers (`make_config`, `DaemonProc`, `NotifyListener`) are in `daemon_helpers`, the log
+checks in `daemon_logs`, the fixtures (`model_file`, `sockdir`) in `conftest.py`: the other
+`test_daemon_*` modules share them.
 """
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import itertools
 import json
@@ -19,286 +19,23 @@ import signal
 import socket
 import stat
 import subprocess
-import sys
 import tempfile
-import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import pytest
-from mcap.reader import make_reader
 
-from smactl import _core
-from smactl.control import ControlClient, ControlError
-from smactl.mcaplog import SCHEMAS, read_log, validate_log, validate_message
-
-from fixtures import synthetic_tables
-
-TESTS = Path(__file__).resolve().parent
-PYTHON = sys.executable
-
-
-# -- shared helpers ---------------------------------------------------------------------------
-
-
-def write_model(path: Path) -> Path:
-    """A model file from the synthetic NPM tables of `fixtures` and the thesis's wire."""
-    tab = synthetic_tables()
-
-    def curves(levels: list[float], weights: list[list[float]]) -> list[dict[str, Any]]:
-        return [
-            {"level_c": lv, "weights": w, "rms": 1e-4, "samples": 100}
-            for lv, w in zip(levels, weights, strict=True)
-        ]
-
-    doc = {
-        "format": "smactl-model",
-        "version": _core.MODEL_VERSION,
-        "thermal": json.loads(_core.ThermalParams.thesis().to_json()),
-        "foa": {"curves": curves(tab["foa_levels"], tab["foa_weights"])},
-        "fod": {"curves": curves(tab["fod_levels"], tab["fod_weights"])},
-        "provenance": {"source": "tests/fixtures.py synthetic_tables"},
-    }
-    path.write_text(json.dumps(doc, indent=1))
-    _core.Model.from_json(path.read_text())  # it must be a valid model file
-    return path
-
-
-@pytest.fixture
-def model_file(tmp_path: Path) -> Path:
-    return write_model(tmp_path / "model.json")
-
-
-@pytest.fixture
-def sockdir() -> Iterator[Path]:
-    d = Path(tempfile.mkdtemp(prefix="smactl-d-", dir="/tmp"))  # AF_UNIX paths <= 107 bytes
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
-
-def _toml(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, str | Path):
-        return json.dumps(str(value))
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    if isinstance(value, Mapping):
-        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
-    raise TypeError(value)
-
-
-def make_config(
-    path: Path,
-    *,
-    socket_path: Path,
-    log_dir: Path,
-    actuators: Sequence[Mapping[str, Any]],
-    sensors: Sequence[Mapping[str, Any]] = (),
-    backend: str = "sim",
-    options: Mapping[str, Any] | None = None,
-    **daemon: Any,
-) -> Path:
-    """Write a daemon config (TOML) and return its path."""
-    lines = ["[daemon]", f"socket = {_toml(socket_path)}", f"log_dir = {_toml(log_dir)}"]
-    lines += [f"{k} = {_toml(v)}" for k, v in daemon.items()]
-    lines += ["", "[daq]", f"backend = {_toml(backend)}", "[daq.options]"]
-    lines += [f"{k} = {_toml(v)}" for k, v in (options or {}).items()]
-    for a in actuators:
-        lines += ["", "[[actuator]]"]
-        tables = {k: v for k, v in a.items() if isinstance(v, Mapping)}
-        lines += [f"{k} = {_toml(v)}" for k, v in a.items() if k not in tables]
-        for name, table in tables.items():
-            lines += [f"[actuator.{name}]"] + [f"{k} = {_toml(v)}" for k, v in table.items()]
-    for s in sensors:
-        lines += ["", "[[sensor]]"] + [f"{k} = {_toml(v)}" for k, v in s.items()]
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-class DaemonProc:
-    """`smactl run --config FILE` as a subprocess (or `argv` instead of the CLI)."""
-
-    def __init__(
-        self,
-        config: Path,
-        socket_path: Path,
-        *,
-        env: Mapping[str, str] | None = None,
-        argv: Sequence[str] | None = None,
-    ) -> None:
-        self.config, self.socket = config, socket_path
-        full_env = dict(os.environ)
-        full_env["PYTHONPATH"] = os.pathsep.join(
-            [str(TESTS), *filter(None, [os.environ.get("PYTHONPATH")])]
-        )
-        full_env.pop("NOTIFY_SOCKET", None)
-        full_env.update(env or {})
-        cmd = list(argv) if argv else [PYTHON, "-m", "smactl.cli", "run", "--config", str(config)]
-        self.proc = subprocess.Popen(
-            cmd,
-            env=full_env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        self.stderr = ""
-        self.stop_sent = math.nan
-
-    def wait_ready(self, timeout: float = 60.0) -> dict[str, Any]:
-        """Wait until the daemon answers `status` with a snapshot; return it."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if self.proc.poll() is not None:
-                out, err = self.proc.communicate()
-                raise AssertionError(f"daemon exited with {self.proc.returncode}: {err}{out}")
-            if self.socket.exists():
-                with contextlib.suppress(ControlError):
-                    st = self.status()
-                    if st is not None:
-                        return st
-            time.sleep(0.05)
-        raise AssertionError("daemon not ready in time")
-
-    def status(self) -> dict[str, Any] | None:
-        with ControlClient(self.socket, timeout=5.0) as c:
-            return c.status()["status"]
-
-    def wait_until(self, t: float, timeout: float = 60.0) -> dict[str, Any]:
-        """Wait until the daemon's loop time reaches `t`; return that status."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            st = self.status()
-            if st is not None and st["t"] >= t:
-                return st
-            time.sleep(0.05)
-        raise AssertionError(f"loop time {t} not reached")
-
-    def cli(self, *args: str) -> subprocess.CompletedProcess[str]:
-        """One real `smactl ...` client call against this daemon's socket."""
-        return subprocess.run(
-            [PYTHON, "-m", "smactl.cli", *args, "--socket", str(self.socket)],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-
-    def send(self, sig: int) -> None:
-        self.proc.send_signal(sig)
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int:
-        if sig and self.proc.poll() is None:
-            self.stop_sent = time.time()
-            self.proc.send_signal(sig)
-        try:
-            out, err = self.proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, err = self.proc.communicate()
-            raise AssertionError(f"daemon did not stop: {err}") from None
-        self.stderr = err + out
-        return self.proc.returncode
-
-    def wait(self, timeout: float = 60.0) -> int:
-        """Wait for the daemon to exit by itself; its exit code."""
-        return self.stop(sig=0, timeout=timeout)
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.communicate()
-
-
-def only_log(log_dir: Path) -> Path:
-    logs = sorted(log_dir.glob("*.mcap"))
-    assert len(logs) == 1, logs
-    return logs[0]
-
-
-class NotifyListener:
-    """A real `NOTIFY_SOCKET`: a datagram socket; every datagram kept with its arrival time."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(str(path))
-        self.sock.settimeout(0.2)
-        self.messages: list[tuple[float, str]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.sock.recv(65536)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            self.messages.append((time.monotonic(), data.decode()))
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
-        self.sock.close()
-
-    def lines(self) -> list[str]:
-        return [m for _, m in self.messages]
-
-    def wait_for(self, text: str, timeout: float = 30.0, after: int = 0) -> int:
-        """Index of the first datagram (from `after`) containing `text`."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            for i, (_, m) in enumerate(self.messages[after:], after):
-                if text in m:
-                    return i
-            time.sleep(0.02)
-        raise AssertionError(f"no datagram with {text!r}: {self.lines()}")
-
-
-def validate_all(contents: Any) -> None:
-    """The log's schemas are smactl's, and every message in the file validates against its
-    topic's (as written: `read_log` gives a left-out field back as None)."""
-    assert contents.schemas
-    for title, schema in contents.schemas.items():
-        assert schema == SCHEMAS[title], title
-    for m in contents.messages:
-        written = {k: v for k, v in m.data.items() if v is not None}
-        validate_message(m.topic, written)
-    if contents.complete:  # a killed run's log cannot be indexed: the scan above is all of it
-        assert contents.path is not None
-        assert validate_log(contents.path) == len(contents.messages)
-
-
-def attachments(path: Path) -> list[tuple[str, bytes]]:
-    """(name, data) of every attachment, through the mcap library's indexed reader."""
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        return [(a.name, bytes(a.data)) for a in reader.iter_attachments()]
-
-
-def events(contents: Any, code: str | None = None, actuator: str | None = None) -> list[dict]:
-    out = contents.topic("/events")
-    if code is not None:
-        out = [e for e in out if e["code"] == code]
-    if actuator is not None:
-        out = [e for e in out if e["actuator"] == actuator]
-    return out
-
-
-def sim_actuator(model: Path, **kw: Any) -> dict[str, Any]:
-    a = {"name": "wire1", "model": model, "mode": "pid", "setpoint": 0.03}
-    a.update(kw)
-    return a
-
-
-THIN = {"default": {"preset": "flexinol_90c_thin"}, "seed": 7}
-
+from daemon_helpers import (
+    PYTHON,
+    DaemonProc,
+    NotifyListener,
+    sim_actuator,
+    thin_config,
+)
+from daemon_logs import attachments, events, only_log, validate_all
+from smactl.control import ControlClient
+from smactl.mcaplog import read_log
 
 # -- the tests --------------------------------------------------------------------------------
 
@@ -311,14 +48,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
     period = 0.03
 
     def write(**act: Any) -> None:
-        make_config(
-            cfg_path,
-            socket_path=sock,
-            log_dir=logs,
-            actuators=[sim_actuator(model_file, **act)],
-            options=THIN,
-            period_s=period,
-        )
+        thin_config(cfg_path, sock, logs, sim_actuator(model_file, **act), period_s=period)
 
     write()
     d = DaemonProc(cfg_path, sock)
@@ -488,14 +218,8 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
 
 def test_sigkill_loses_at_most_the_last_second(tmp_path, sockdir, model_file):
     sock, logs = sockdir / "s.sock", tmp_path / "logs"
-    cfg = make_config(
-        tmp_path / "c.toml",
-        socket_path=sock,
-        log_dir=logs,
-        actuators=[sim_actuator(model_file)],
-        options=THIN,
-        period_s=0.02,
-        log_flush_s=0.5,
+    cfg = thin_config(
+        tmp_path / "c.toml", sock, logs, sim_actuator(model_file), period_s=0.02, log_flush_s=0.5
     )
     d = DaemonProc(cfg, sock)
     try:
@@ -533,14 +257,7 @@ def test_systemd_notify_protocol(tmp_path, sockdir, model_file):
     cfg_path = tmp_path / "c.toml"
 
     def write(**kw: Any) -> None:
-        make_config(
-            cfg_path,
-            socket_path=sock,
-            log_dir=logs,
-            actuators=[sim_actuator(model_file, **kw)],
-            options=THIN,
-            period_s=0.03,
-        )
+        thin_config(cfg_path, sock, logs, sim_actuator(model_file, **kw), period_s=0.03)
 
     write()
     listener = NotifyListener(sockdir / "notify")
@@ -614,14 +331,7 @@ def _connect_as(uid: int, gid: int, path: Path) -> int:
 def test_socket_refuses_other_users_and_bad_requests(tmp_path, sockdir, model_file):
     os.chmod(sockdir, 0o755)  # the directory lets anyone through: the socket's mode decides
     sock, logs = sockdir / "s.sock", tmp_path / "logs"
-    cfg = make_config(
-        tmp_path / "c.toml",
-        socket_path=sock,
-        log_dir=logs,
-        actuators=[sim_actuator(model_file)],
-        options=THIN,
-        period_s=0.03,
-    )
+    cfg = thin_config(tmp_path / "c.toml", sock, logs, sim_actuator(model_file), period_s=0.03)
     d = DaemonProc(cfg, sock)
     try:
         d.wait_ready()
@@ -723,14 +433,7 @@ def _lines_until(proc: subprocess.Popen, done, timeout: float) -> str:
 def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
     sock, logs = sockdir / "s.sock", tmp_path / "logs"
     period = 0.03
-    cfg = make_config(
-        tmp_path / "c.toml",
-        socket_path=sock,
-        log_dir=logs,
-        actuators=[sim_actuator(model_file)],
-        options=THIN,
-        period_s=period,
-    )
+    cfg = thin_config(tmp_path / "c.toml", sock, logs, sim_actuator(model_file), period_s=period)
     csv = tmp_path / "ramp.csv"
     csv.write_text("# t, strain\nt,value\n0,0.02\n1.0,0.03\n")
     d = DaemonProc(cfg, sock)

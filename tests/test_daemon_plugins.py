@@ -13,21 +13,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from daemon_helpers import DaemonProc, NotifyListener, make_config
+from daemon_logs import attachments, events, only_log, validate_all
 from smactl.daq.base import ActuatorSample, DaqError, Sample
 from smactl.mcaplog import read_log
-from test_daemon_e2e import (
-    DaemonProc,
-    NotifyListener,
-    attachments,
-    events,
-    make_config,
-    model_file,
-    only_log,
-    sockdir,
-    validate_all,
-)
-
-__all__ = ["model_file", "sockdir"]  # pytest fixtures used below
 
 #: (start, end, actuator or "*", what) in backend seconds.
 SCRIPT: list[tuple[float, float, str, str]] = [

@@ -17,6 +17,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from daemon_helpers import PYTHON, DaemonProc, make_config, smactl
+from daemon_logs import events, only_log, validate_all
 from smactl import _core
 from smactl.daq.base import BridgeSample
 from smactl.daq.shaft import Loads, ShaftParams, ShaftSimulator, no_load, random_hand
@@ -25,18 +27,6 @@ from smactl.mcaplog import read_log
 from smactl.sensing.channel import SensorChannel, warm_state
 from smactl.sensing.demo import record
 from smactl.sensing.files import CalibrationFile, DriftSpec, load_calibration
-from test_daemon_e2e import (
-    PYTHON,
-    DaemonProc,
-    events,
-    make_config,
-    model_file,
-    only_log,
-    sockdir,
-    validate_all,
-)
-
-__all__ = ["model_file", "sockdir"]  # pytest fixtures used below
 
 LOAD_N = (0.6, -0.4)
 
@@ -147,12 +137,7 @@ def test_daemon_publishes_calibrated_drift_compensated_forces(
     assert np.allclose(strain, expected, rtol=0.05, atol=2e-7), (strain, expected)
 
     # `smactl sensor report` on the daemon's log: judged against the reference F/T sensor.
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "sensor", "report", str(path), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = smactl("sensor", "report", str(path), "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
     assert m["kind"] == "sensing-validation" and m["drift_compensated"] is True
@@ -223,22 +208,12 @@ def test_config_check_refuses_a_bad_calibration_naming_the_key(tmp_path, sockdir
     doc["t"][1] = doc["t"][1][:3]
     bad.write_text(json.dumps(doc))
     cfg = sensor_config(tmp_path, sockdir / "s.sock", model_file, bad)
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "config", "check", str(cfg)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("config", "check", str(cfg))
     assert r.returncode == 1
     text = r.stdout + r.stderr
     assert "sensor[0].calibration" in text and "t[1]" in text and "4 numbers" in text, text
     cfg.write_text(cfg.read_text().replace(str(bad), str(tmp_path / "missing.json")))
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "config", "check", str(cfg)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("config", "check", str(cfg))
     assert r.returncode == 1 and "sensor[0].calibration" in r.stdout + r.stderr
 
 

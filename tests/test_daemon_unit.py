@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from daemon_helpers import make_config, smactl, write_model
 from smactl import _core
 from smactl.config.load import load_config, validate_config
 from smactl.config.problems import ConfigError
@@ -21,9 +21,7 @@ from smactl.daq.base import ActuatorSample, Sample
 from smactl.loop.daemon import LoopStats, builtin_model_path, controller_settings, prepare
 from smactl.loop.daemon import restart_needed as restart
 from smactl.runner import ActuatorSpec, ControlLoop
-from test_daemon_e2e import PYTHON, make_config, model_file, write_model
 
-__all__ = ["model_file"]
 ENV = {"RUNTIME_DIRECTORY": "/tmp/smactl-unit", "LOGS_DIRECTORY": "/tmp/smactl-unit-logs"}
 
 
@@ -113,12 +111,7 @@ def test_config_check_command(tmp_path, model_file):
         log_dir=logs,
         actuators=[{"name": "w", "model": model_file}],
     )
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "config", "check", str(good)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("config", "check", str(good))
     assert r.returncode == 0 and ": ok (backend sim" in r.stdout, r.stderr
     bad = make_config(
         tmp_path / "bad.toml",
@@ -127,42 +120,22 @@ def test_config_check_command(tmp_path, model_file):
         period_s=2.0,
         actuators=[{"name": "w", "model": model_file, "mpc": {"lambda": -1.0}}],
     )
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "config", "check", str(bad)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("config", "check", str(bad))
     assert r.returncode == 1
     assert "daemon.period_s = 2.0: Input should be less than or equal to 1" in r.stderr
     fixed = bad.read_text().replace("period_s = 2.0", "period_s = 0.03")
     bad.write_text(fixed)
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "config", "check", str(bad)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("config", "check", str(bad))
     assert r.returncode == 1 and "actuator[0]" in r.stderr and "lambda" in r.stderr, r.stderr
     assert load_config(good).actuator[0].model == model_file
 
 
 def test_cli_without_a_daemon_is_one_line(tmp_path):
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "set", "0.02", "--socket", str(tmp_path / "none.sock")],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("set", "0.02", "--socket", str(tmp_path / "none.sock"))
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "no daemon running" in r.stderr
     for args in (["set"], ["set", "abc"], ["traj", "ramp", "--start", "0", "--end", "0.01"]):
-        r = subprocess.run(
-            [PYTHON, "-m", "smactl.cli", *args, "--socket", "/tmp/x.sock"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        r = smactl(*args, "--socket", "/tmp/x.sock")
         assert r.returncode == 2 and "error" in r.stderr, (args, r.stderr)
 
 

@@ -23,6 +23,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 from mcap.writer import Writer
 
+from daemon_helpers import (
+    DaemonProc,
+    make_config,
+    sim_actuator,
+    smactl,
+    thin_config,
+    write_model,
+)
+from daemon_logs import events, only_log, validate_all
 from smactl.config.problems import ConfigError
 from smactl.daq.base import DaqBackend, DaqError
 from smactl.daq.plugins import PluginError, create_backend, resolve_backend, validate_options
@@ -32,22 +41,7 @@ from smactl.loop.daemon import check as check_daemon_config
 from smactl.mcaplog import McapLogger, read_log
 from smactl.runlog import RunData
 from smactl.runner import ActuatorSpec, ControlLoop
-from test_daemon_e2e import (
-    PYTHON,
-    DaemonProc,
-    events,
-    make_config,
-    model_file,
-    only_log,
-    sim_actuator,
-    sockdir,
-    validate_all,
-    write_model,
-)
 
-__all__ = ["model_file", "sockdir"]  # pytest fixtures used below
-
-THIN = {"default": {"preset": "flexinol_90c_thin"}, "seed": 7}
 N_ROWS = 120
 N_BRIDGE = 300
 
@@ -381,12 +375,7 @@ def test_config_check_names_the_bad_log(tmp_path, model_file):
     )
     with pytest.raises(ConfigError, match=r"daq\.options\.log.*no such file: .*gone\.mcap"):
         check_daemon_config(cfg)
-    r = subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "config", "check", str(cfg)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = smactl("config", "check", str(cfg))
     assert r.returncode != 0 and "daq.options.log" in r.stderr + r.stdout, r
 
 
@@ -407,14 +396,7 @@ def daemon_log(tmp_path_factory: pytest.TempPathFactory, runtime_dir: Path) -> P
     d = tmp_path_factory.mktemp("recorded")
     model = write_model(d / "model.json")
     sock = runtime_dir / "rec.sock"
-    cfg = make_config(
-        d / "rec.toml",
-        socket_path=sock,
-        log_dir=d / "logs",
-        actuators=[sim_actuator(model)],
-        options=THIN,
-        period_s=0.03,
-    )
+    cfg = thin_config(d / "rec.toml", sock, d / "logs", sim_actuator(model), period_s=0.03)
     proc = DaemonProc(cfg, sock)
     try:
         proc.wait_ready()
@@ -439,13 +421,24 @@ def _same(a: Any, b: Any) -> bool:
     return a == b or (a is None and b is None)
 
 
-def _replay_cli(path: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [PYTHON, "-m", "smactl.cli", "replay", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
+def _replay_config(
+    tmp_path: Path, sock: Path, actuator: dict[str, Any], log: Path, **options: Any
+) -> Path:
+    """`tmp_path/replay.toml`: a daemon of one actuator on the replay backend of `log` (with
+    `options`), logging to `tmp_path/logs`."""
+    return make_config(
+        tmp_path / "replay.toml",
+        socket_path=sock,
+        log_dir=tmp_path / "logs",
+        actuators=[actuator],
+        backend="replay",
+        options={"log": str(log), **options},
+        period_s=0.03,
     )
+
+
+def _replay_cli(path: Path) -> subprocess.CompletedProcess[str]:
+    return smactl("replay", str(path), timeout=120)
 
 
 def test_replay_backend_drives_the_daemon_through_a_recorded_run(
@@ -457,14 +450,12 @@ def test_replay_backend_drives_the_daemon_through_a_recorded_run(
     rec_state, rec_control, _ = _rows(daemon_log)
     rec_t = np.array([s["t"] for s in rec_state])
     sock = runtime_dir / "fast.sock"
-    cfg = make_config(
-        tmp_path / "replay.toml",
-        socket_path=sock,
-        log_dir=tmp_path / "logs",
-        actuators=[sim_actuator(model_file, mode="mpc", setpoint=0.025)],
-        backend="replay",
-        options={"log": str(daemon_log), "speed": "fast"},
-        period_s=0.03,
+    cfg = _replay_config(
+        tmp_path,
+        sock,
+        sim_actuator(model_file, mode="mpc", setpoint=0.025),
+        daemon_log,
+        speed="fast",
     )
     d = DaemonProc(cfg, sock)
     try:
@@ -525,14 +516,8 @@ def test_replay_backend_at_recorded_speed_to_the_end(tmp_path, runtime_dir, mode
     gap = float(np.max(np.diff(rec_t)))
     by_truth = {s["strain_true"]: j for j, s in enumerate(rec_state)}
     sock = runtime_dir / "rec-speed.sock"
-    cfg = make_config(
-        tmp_path / "replay.toml",
-        socket_path=sock,
-        log_dir=tmp_path / "logs",
-        actuators=[sim_actuator(model_file)],
-        backend="replay",
-        options={"log": str(daemon_log), "speed": "recorded", "start_s": start},
-        period_s=0.03,
+    cfg = _replay_config(
+        tmp_path, sock, sim_actuator(model_file), daemon_log, speed="recorded", start_s=start
     )
     d = DaemonProc(cfg, sock)
     try:
