@@ -93,6 +93,71 @@ def mlp_grad(w: ArrayLike, t: float) -> Array:
 # ---- preisach: neural Preisach model (2.20)-(2.22) ---------------------------------------
 
 
+@dataclass
+class _Ext:
+    """An extremum (T, y) and, if created inside a prediction, its derivatives wrt U."""
+
+    t: float
+    y: float
+    dt: Array | None = None
+    dy: Array | None = None
+
+
+@dataclass
+class _Mem:
+    """The hysteresis memory: base direction ("heating"/"cooling"), stack, running extremum."""
+
+    base: str
+    stack: list[_Ext]
+    peak: _Ext
+    overflows: int = 0
+
+    @staticmethod
+    def from_json(text: str) -> _Mem:
+        d = json.loads(text)
+        return _Mem(
+            d["base"],
+            [_Ext(e["t"], e["y"]) for e in d["stack"]],
+            _Ext(d["peak"]["t"], d["peak"]["y"]),
+            d["overflows"],
+        )
+
+    def copy(self) -> _Mem:
+        return _Mem(self.base, list(self.stack), self.peak, self.overflows)
+
+    def branch(self) -> str:
+        """The branch flips once per stored extremum."""
+        if len(self.stack) % 2 == 0:
+            return self.base
+        return "cooling" if self.base == "heating" else "heating"
+
+    def reverse_and_wipe(self, t: float, eps: float, capacity: int) -> tuple[str, bool]:
+        """Reversal at `t` (the running extremum stored; a full memory drops its innermost
+        pair and counts it), then wiping-out: the branch `t` is on and whether it reversed."""
+        branch = self.branch()
+        reversed_ = t < self.peak.t - eps if branch == "heating" else t > self.peak.t + eps
+        if reversed_:
+            if len(self.stack) == capacity:
+                del self.stack[-2:]
+                self.overflows += 1
+            self.stack.append(self.peak)
+            branch = "cooling" if branch == "heating" else "heating"
+        while len(self.stack) >= 2:
+            guard = self.stack[-2].t
+            if not (t > guard if branch == "heating" else t < guard):
+                break
+            del self.stack[-2:]
+        return branch, reversed_
+
+    def follow(self, t: float, y: float, branch: str, reversed_: bool) -> bool:
+        """The running extremum moves to (t, y) after a reversal or further along `branch`;
+        whether it moved."""
+        moved = reversed_ or (t >= self.peak.t if branch == "heating" else t <= self.peak.t)
+        if moved:
+            self.peak = _Ext(t, y)
+        return moved
+
+
 def pair(levels: ArrayLike, t_mem: float) -> tuple[int, float, int, float]:
     """(2.22): the two curves nearest to T_mem and their weights; the end curve outside."""
     lv = np.asarray(levels, dtype=float)
@@ -122,31 +187,22 @@ class Npm:
 
     def reset(self, t0: float) -> None:
         """Start on the major loop, heating."""
-        self.base = "heating"
-        self.stack: list[tuple[float, float]] = []
-        self.peak = (t0, float(mlp_value(self.foa_weights[0], t0)))
-        self.overflows = 0
-
-    def branch(self) -> str:
-        """The branch flips once per stored extremum."""
-        if len(self.stack) % 2 == 0:
-            return self.base
-        return "cooling" if self.base == "heating" else "heating"
+        self.mem = _Mem("heating", [], _Ext(t0, float(mlp_value(self.foa_weights[0], t0))))
 
     def _table(self, branch: str) -> tuple[list[float], list[list[float]]]:
         if branch == "heating":
             return self.foa_levels, self.foa_weights
         return self.fod_levels, self.fod_weights
 
-    def active(self) -> tuple[str, tuple[int, float, int, float], tuple[float, float] | None]:
+    def active(self) -> tuple[str, tuple[int, float, int, float], _Ext | None]:
         """Branch, (i1, c1, i2, c2) and anchor (None on a major curve)."""
-        b = self.branch()
-        if not self.stack:
+        b = self.mem.branch()
+        if not self.mem.stack:
             n = len(self.fod_levels)
             major = (0, 1.0, 1, 0.0) if b == "heating" else (n - 1, 1.0, n - 2, 0.0)
             return b, major, None
         levels, _ = self._table(b)
-        return b, pair(levels, self.stack[-1][0]), self.stack[-1]
+        return b, pair(levels, self.mem.stack[-1].t), self.mem.stack[-1]
 
     def output(self, t: float) -> float:
         """(2.20)/(2.21) on the active branch."""
@@ -156,31 +212,15 @@ class Npm:
         def f(x: float) -> float:
             return c1 * float(mlp_value(w[i1], x)) + c2 * float(mlp_value(w[i2], x))
 
-        return f(t) if anchor is None else anchor[1] + f(t) - f(anchor[0])
+        return f(t) if anchor is None else anchor.y + f(t) - f(anchor.t)
 
     def step(self, t: float) -> float:
         """Reversal, wiping-out, output, running extremum."""
         if not np.isfinite(t):
             return float("nan")
-        b = self.branch()
-        eps = self.reversal_eps_c
-        reversed_ = t < self.peak[0] - eps if b == "heating" else t > self.peak[0] + eps
-        if reversed_:
-            if len(self.stack) == self.capacity:
-                del self.stack[-2:]
-                self.overflows += 1
-            self.stack.append(self.peak)
-            b = "cooling" if b == "heating" else "heating"
-        while len(self.stack) >= 2:
-            guard = self.stack[-2][0]
-            if (b == "heating" and t > guard) or (b == "cooling" and t < guard):
-                del self.stack[-2:]
-            else:
-                break
+        b, reversed_ = self.mem.reverse_and_wipe(t, self.reversal_eps_c, self.capacity)
         y = self.output(t)
-        further = t >= self.peak[0] if b == "heating" else t <= self.peak[0]
-        if reversed_ or further:
-            self.peak = (t, y)
+        self.mem.follow(t, y, b, reversed_)
         return y
 
 
@@ -355,50 +395,29 @@ class _EkfNpm:
         """The major loop at t0, heating."""
         if not np.isfinite(t0):
             t0 = float(self.tables["heating"][0][0])
-        self.base = "heating"
-        self.stack: list[tuple[float, float]] = []
-        self.peak = (t0, float(mlp_value(self.tables["heating"][1][0], t0)))
+        self.mem = _Mem("heating", [], _Ext(t0, float(mlp_value(self.tables["heating"][1][0], t0))))
 
-    def branch(self) -> str:
-        if len(self.stack) % 2 == 0:
-            return self.base
-        return "cooling" if self.base == "heating" else "heating"
-
-    def active(self) -> tuple[str, tuple[int, float, int, float], tuple[float, float] | None]:
-        b = self.branch()
+    def active(self) -> tuple[str, tuple[int, float, int, float], _Ext | None]:
+        b = self.mem.branch()
         levels = self.tables[b][0]
-        if not self.stack:
+        if not self.mem.stack:
             n = len(levels)
             return b, ((0, 1.0, 1, 0.0) if b == "heating" else (n - 1, 1.0, n - 2, 0.0)), None
-        return b, pair(levels, self.stack[-1][0]), self.stack[-1]
+        return b, pair(levels, self.mem.stack[-1].t), self.mem.stack[-1]
 
     def step(self, t: float) -> float:
         if not np.isfinite(t):
             return float("nan")
-        b = self.branch()
-        rev = t < self.peak[0] - self.eps if b == "heating" else t > self.peak[0] + self.eps
-        if rev:
-            if len(self.stack) == _EKF_CAPACITY:
-                del self.stack[-2:]
-            self.stack.append(self.peak)
-            b = "cooling" if b == "heating" else "heating"
-        while len(self.stack) >= 2:
-            g = self.stack[-2][0]
-            if (b == "heating" and t > g) or (b == "cooling" and t < g):
-                del self.stack[-2:]
-            else:
-                break
+        b, rev = self.mem.reverse_and_wipe(t, self.eps, _EKF_CAPACITY)
         branch, pair, anchor = self.active()
         w = self.tables[branch][1]
         y, _ = ekf_output_grad(np.concatenate([w[pair[0]], w[pair[2]]]), pair, anchor, t)
-        further = t >= self.peak[0] if b == "heating" else t <= self.peak[0]
-        if rev or further:
-            self.peak = (t, y)
+        self.mem.follow(t, y, b, rev)
         return y
 
 
 def ekf_output_grad(
-    w: Array, pair: tuple[int, float, int, float], anchor: tuple[float, float] | None, t: float
+    w: Array, pair: tuple[int, float, int, float], anchor: _Ext | None, t: float
 ) -> tuple[float, Array]:
     """(2.24)/(2.33): the active branch's output with pair weights w = [W_c1; W_c2] and dy/dw."""
     _, c1, _, c2 = pair
@@ -406,7 +425,7 @@ def ekf_output_grad(
     y = c1 * float(mlp_value(w1, t)) + c2 * float(mlp_value(w2, t))
     g1, g2 = mlp_grad(w1, t), mlp_grad(w2, t)
     if anchor is not None:
-        tm, ym = anchor
+        tm, ym = anchor.t, anchor.y
         y += ym - (c1 * float(mlp_value(w1, tm)) + c2 * float(mlp_value(w2, tm)))
         g1 = g1 - mlp_grad(w1, tm)
         g2 = g2 - mlp_grad(w2, tm)
@@ -551,7 +570,7 @@ class AnpmReference:
         if s["max_curve_dev"] is not None:
             levels = self.tables[b][0]
             grid = np.linspace(levels[0], levels[-1], s["curve_dev_points"])
-            ts = np.append(grid, [t, t if anchor is None else anchor[0]])
+            ts = np.append(grid, [t, t if anchor is None else anchor.t])
             dev = 0.0
             for used, sl in ((c1 > 0, slice(0, 7)), (c2 > 0, slice(7, 14))):
                 if used:
@@ -560,8 +579,8 @@ class AnpmReference:
             if dev > s["max_curve_dev"]:
                 return self._reject("curve_deviation", out)
         if s.get("max_wrong_way") is not None and anchor is not None:
-            sign = math.copysign(1.0, t - anchor[0])  # f64::signum
-            before, after = (-self.direction * (v - anchor[1]) * sign for v in (y - e, y - post))
+            sign = math.copysign(1.0, t - anchor.t)  # f64::signum
+            before, after = (-self.direction * (v - anchor.y) * sign for v in (y - e, y - post))
             out["wrong_way_after"] = after  # for the tests' tie check at the guard
             if after > s["max_wrong_way"] and after > before + _WRONG_WAY_ROUNDING:
                 return self._reject("wrong_way", out)
@@ -956,44 +975,6 @@ def _slope(w: Sequence[float], t: float) -> float:
     return w[4] * w[0] * s1 * (1.0 - s1) + w[5] * w[1] * s2 * (1.0 - s2)
 
 
-@dataclass
-class _Ext:
-    """An extremum (T, y) and, if created inside a prediction, its derivatives wrt U."""
-
-    t: float
-    y: float
-    dt: Array | None = None
-    dy: Array | None = None
-
-
-@dataclass
-class _Mem:
-    """The hysteresis memory: base direction ("heating"/"cooling"), stack, running extremum."""
-
-    base: str
-    stack: list[_Ext]
-    peak: _Ext
-    overflows: int = 0
-
-    @staticmethod
-    def from_json(text: str) -> _Mem:
-        d = json.loads(text)
-        return _Mem(
-            d["base"],
-            [_Ext(e["t"], e["y"]) for e in d["stack"]],
-            _Ext(d["peak"]["t"], d["peak"]["y"]),
-            d["overflows"],
-        )
-
-    def copy(self) -> _Mem:
-        return _Mem(self.base, list(self.stack), self.peak, self.overflows)
-
-    def branch(self) -> str:
-        if len(self.stack) % 2 == 0:
-            return self.base
-        return "cooling" if self.base == "heating" else "heating"
-
-
 @dataclass(frozen=True)
 class _Npm:
     """FOA (heating) and FOD (cooling) tables: levels and 7-weight rows, and the reversal eps."""
@@ -1039,19 +1020,7 @@ class _Npm:
         """(2.20) with reversal and wiping-out; returns (y, dy/dT, peak_moved)."""
         if not math.isfinite(t):
             return math.nan, math.nan, False
-        branch = m.branch()
-        reversed_ = t < m.peak.t - self.eps if branch == "heating" else t > m.peak.t + self.eps
-        if reversed_:
-            if len(m.stack) == _MEMORY_CAPACITY:
-                del m.stack[-2:]
-                m.overflows += 1
-            m.stack.append(m.peak)
-            branch = "cooling" if branch == "heating" else "heating"
-        while len(m.stack) >= 2:
-            guard = m.stack[-2].t
-            if not (t > guard if branch == "heating" else t < guard):
-                break
-            del m.stack[-2:]
+        branch, reversed_ = m.reverse_and_wipe(t, self.eps, _MEMORY_CAPACITY)
         br, (i1, c1, i2, c2), anchor = self.active(m)
         _, weights = self.table(br)
         w1, w2 = weights[i1], weights[i2]
@@ -1059,11 +1028,7 @@ class _Npm:
         dy = c1 * _slope(w1, t) + c2 * _slope(w2, t)
         if anchor is not None:
             y = anchor.y + y - (c1 * _value(w1, anchor.t) + c2 * _value(w2, anchor.t))
-        further = t >= m.peak.t if branch == "heating" else t <= m.peak.t
-        moved = reversed_ or further
-        if moved:
-            m.peak = _Ext(t, y)
-        return y, dy, moved
+        return y, dy, m.follow(t, y, branch, reversed_)
 
     def major_direction(self) -> float:
         """-1 if the strain falls along the major ascending curve, else +1 (core: same name)."""

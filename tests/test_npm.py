@@ -42,7 +42,7 @@ def test_npm_matches_reference(tab, seq, eps):
         a, b = rust.step(t), py.step(t)
         assert close(a, b), (t, a, b)
         # Memory stays the same too (temperatures bit-identical, outputs to tolerance).
-        assert [e[0] for e in rust.memory()] == [e[0] for e in py.stack]
+        assert [e[0] for e in rust.memory()] == [e.t for e in py.mem.stack]
 
 
 def test_run_equals_steps_and_releases_nothing_wrong():
