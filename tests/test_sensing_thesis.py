@@ -10,6 +10,7 @@ import pytest
 from mcap.reader import make_reader
 
 from smactl.sensing import run_sensing_demo
+from smactl.sensing.pipeline import EXPERIMENTS
 from smactl.sensing.report import THESIS
 
 
@@ -80,20 +81,10 @@ def test_outputs_are_real_files(demo):
     saved = json.loads((out / "sensing-metrics.json").read_text())
     assert saved["summary"]["rms_x_n"] == m["summary"]["rms_x_n"]
     logs = sorted(out.glob("*.mcap"))
-    assert [p.name for p in logs] == sorted(
-        f"{e}--none.mcap"
-        for e in [
-            "sensing-gauge-factor",
-            "sensing-warmup-1",
-            "sensing-warmup-2",
-            "sensing-calibration",
-            "sensing-validation",
-            "sensing-orientations",
-            "sensing-resolution",
-            "sensing-drift-switch-on",
-            "sensing-drift-warm",
-        ]
-    )
+    # One log per experiment of the campaign, the warm-up one per run (two).
+    warmups = ["sensing-warmup-1", "sensing-warmup-2"]
+    names = [n for e in EXPERIMENTS for n in (warmups if e == "sensing-warmup" else [e])]
+    assert [p.name for p in logs] == sorted(f"{e}--none.mcap" for e in names)
     with (out / "sensing-validation--none.mcap").open("rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
