@@ -625,6 +625,19 @@ _T_RANGE_C = (-273.0, 1300.0)
 _MEMORY_CAPACITY = 32
 
 
+def _raised_cosine(u: float, lo: float, hi: float, sign: float) -> tuple[float, float]:
+    """The transformation kinetics' raised cosine from `lo` to `hi` and its slope: rising 0 -> 1
+    (`sign` 1, heating) or falling 1 -> 0 (`sign` -1, cooling), (1 - sign cos x) / 2 with
+    x = pi (u - lo) / (hi - lo), flat outside [lo, hi]."""
+    if u <= lo:
+        return (1.0 - sign) / 2, 0.0
+    if u >= hi:
+        return (1.0 + sign) / 2, 0.0
+    w = hi - lo
+    x = math.pi * (u - lo) / w
+    return 0.5 * (1.0 - sign * math.cos(x)), sign * 0.5 * math.pi / w * math.sin(x)
+
+
 class PlantHysteresis:
     """Factorised Preisach model with Everett function F_A(alpha) G_M(beta).
 
@@ -642,23 +655,11 @@ class PlantHysteresis:
 
     def heating(self, u: float) -> tuple[float, float]:
         """F_A(u) = (1 - cos(pi (u - A_s) / (A_f - A_s))) / 2 and its slope."""
-        if u <= self.as_c:
-            return 0.0, 0.0
-        if u >= self.af_c:
-            return 1.0, 0.0
-        w = self.af_c - self.as_c
-        x = math.pi * (u - self.as_c) / w
-        return 0.5 * (1.0 - math.cos(x)), 0.5 * math.pi / w * math.sin(x)
+        return _raised_cosine(u, self.as_c, self.af_c, 1.0)
 
     def cooling(self, u: float) -> tuple[float, float]:
         """G_M(u) = (1 + cos(pi (u - M_f) / (M_s - M_f))) / 2 and its slope."""
-        if u <= self.mf_c:
-            return 1.0, 0.0
-        if u >= self.ms_c:
-            return 0.0, 0.0
-        w = self.ms_c - self.mf_c
-        x = math.pi * (u - self.mf_c) / w
-        return 0.5 * (1.0 + math.cos(x)), -0.5 * math.pi / w * math.sin(x)
+        return _raised_cosine(u, self.mf_c, self.ms_c, -1.0)
 
     def rising(self) -> bool:
         return len(self.values) % 2 == 0

@@ -1,5 +1,6 @@
 """The CAN backend against the device emulator on python-can's `virtual` bus (no mocks)."""
 
+import contextlib
 import math
 import random
 import time
@@ -55,6 +56,16 @@ def backend(bus_name: str, **opts) -> CanBackend:
     return b
 
 
+@contextlib.contextmanager
+def opened(bus_name: str, **opts) -> Iterator[CanBackend]:
+    """`backend(...)`, closed at the end of the block whatever happens in it."""
+    b = backend(bus_name, **opts)
+    try:
+        yield b
+    finally:
+        b.close()
+
+
 def run(b: CanBackend, seconds: float, currents: dict[str, float]):
     """Drive the backend like the daemon does (read, command) at 100 Hz; all samples."""
     out = []
@@ -86,8 +97,7 @@ def test_backend_implements_the_protocol_and_resolves_by_name(bus_name):
 
 
 def test_closed_loop_with_emulator(emulator, bus_name):
-    b = backend(bus_name, timeout_s=0.25)
-    try:
+    with opened(bus_name, timeout_s=0.25) as b:
         samples = run(b, 1.0, {"left": 0.45, "right": 0.2})
         last = samples[-1]
         left, right = last.actuators["left"], last.actuators["right"]
@@ -111,8 +121,6 @@ def test_closed_loop_with_emulator(emulator, bus_name):
         assert d["garbled"] == 0 and d["seq_lost"] == 0 and d["bridge_incomplete"] == 0
         assert d["device"]["channels"] == 2 and d["device"]["status"] == 0
         assert emulator.command_seq_gaps(0) == 0
-    finally:
-        b.close()
     time.sleep(0.05)
     assert emulator.state(0)[0] == 0.0 and emulator.state(1)[0] == 0.0
     assert not emulator.outputs_on()  # the host announced it is stopping
@@ -121,19 +129,15 @@ def test_closed_loop_with_emulator(emulator, bus_name):
 
 
 def test_silent_bus_gives_nan_never_an_exception(bus_name):
-    b = backend(bus_name)
-    try:
+    with opened(bus_name) as b:
         for s in run(b, 0.2, {"left": 0.3, "right": 0.3}):
             for a in s.actuators.values():
                 assert math.isnan(a.strain) and a.t == -math.inf
             assert s.sensors["shaft"] == []
-    finally:
-        b.close()
 
 
 def test_device_going_silent_turns_readings_stale(emulator, bus_name):
-    b = backend(bus_name, timeout_s=0.1)
-    try:
+    with opened(bus_name, timeout_s=0.1) as b:
         assert math.isfinite(run(b, 0.3, {"left": 0.3})[-1].actuators["left"].strain)
         emulator.silent = True
         samples = run(b, 0.4, {"left": 0.3})
@@ -142,28 +146,22 @@ def test_device_going_silent_turns_readings_stale(emulator, bus_name):
         assert samples[-1].t - last.t > 0.3  # the age of the last good frame stays visible
         emulator.silent = False
         assert math.isfinite(run(b, 0.3, {"left": 0.3})[-1].actuators["left"].strain)
-    finally:
-        b.close()
 
 
 def test_device_zeroes_outputs_without_host_heartbeat(emulator, bus_name):
     # 250 ms: 25 command periods of margin, so a loaded machine's scheduling gap does not
     # look like a stalled host (100 ms tripped once in a CI run on 2 shared cores).
-    b = backend(bus_name, device_timeout_ms=250)
-    try:
+    with opened(bus_name, device_timeout_ms=250) as b:
         run(b, 0.3, {"left": 0.4})
         assert emulator.state(0)[0] == pytest.approx(0.4, abs=1e-3)
         time.sleep(0.75)  # the host stalls: no heartbeat, no command
         assert not emulator.outputs_on() and emulator.state(0)[0] == 0.0
         sample = run(b, 0.2, {"left": 0.4})[-1]
         assert sample.actuators["left"].current_a == pytest.approx(0.4, abs=1e-3)  # resumed
-    finally:
-        b.close()
 
 
 def test_skipped_and_corrupted_frames_are_counted_not_raised(emulator, bus_name):
-    b = backend(bus_name, timeout_s=0.25)
-    try:
+    with opened(bus_name, timeout_s=0.25) as b:
         run(b, 0.2, {"left": 0.3})
         emulator.skip(5)
         emulator.corrupt(4)
@@ -173,8 +171,6 @@ def test_skipped_and_corrupted_frames_are_counted_not_raised(emulator, bus_name)
         assert d["seq_lost"] == 2 * (5 + 4)
         assert d["garbled"] == 2 * 4
         assert math.isfinite(b.read().actuators["left"].strain)
-    finally:
-        b.close()
 
 
 def test_garbage_frames_never_raise_and_never_become_readings(emulator, bus_name):
@@ -266,15 +262,12 @@ def test_explicit_channel_map(emulator, bus_name):
 
 
 def test_non_finite_or_negative_current_disables_output(emulator, bus_name):
-    b = backend(bus_name)
-    try:
+    with opened(bus_name) as b:
         run(b, 0.2, {"left": 0.4, "right": 0.4})
         run(b, 0.2, {"left": math.nan, "right": -1.0})
         assert emulator.state(0)[0] == 0.0 and emulator.state(1)[0] == 0.0
         with pytest.raises(ValueError, match="unknown actuator"):
             b.command({"nobody": 0.1})
-    finally:
-        b.close()
 
 
 @given(
