@@ -268,6 +268,15 @@ class ActuatorConfig(_Section):
         description="A measurement older than this (s) is stale and puts the actuator in its "
         "safe state. Default: 3 control periods; must be >= one period.",
     )
+    frozen_timeout_s: Number | None = Field(
+        None,
+        gt=0.0,
+        le=3600.0,
+        description="Bit-identical measurements (strain, current, voltage) for longer than this "
+        "(s) mean a frozen sensor and put the actuator in its safe state. Unset: not checked; "
+        "set it for a noisy analogue channel, where repeats are implausible, not for a "
+        "quantised one.",
+    )
     mode: Mode = Field(
         "mpc",
         description='Controller at start-up: "mpc" (ANPMPC), "pid" (the baseline) or '

@@ -86,6 +86,7 @@ def prepare(config: Config) -> list[PreparedActuator]:
             preset=preset,
             mode=act.mode,
             stale_after_s=act.stale_timeout_s,
+            frozen_after_s=act.frozen_timeout_s,
         )
         out.append(PreparedActuator(spec, raw, source))
     if problems:

@@ -245,6 +245,7 @@ class Daemon:
             [p.spec for p in prepared],
             config.daemon.period_s,
             log=self.log.log,
+            clock=time.monotonic,
         )
         self.commands = Commands(self.loop, self.request_stop, self.request_reload)
         for act in config.actuator:

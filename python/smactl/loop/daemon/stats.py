@@ -20,6 +20,8 @@ class LoopStats:
     overruns: int = 0
     skipped: int = 0
     overrun_streak: int = 0
+    #: Seconds the current run of overruns has lasted (its periods' work, summed).
+    overrun_streak_s: float = 0.0
     lateness_max_us: float = 0.0
     step_max_us: float = 0.0
     lateness: np.ndarray = field(default_factory=lambda: np.zeros(STATS_WINDOW))
@@ -36,8 +38,10 @@ class LoopStats:
         if overrun:
             self.overruns += 1
             self.overrun_streak += 1
+            self.overrun_streak_s += step_us * 1e-6
         else:
             self.overrun_streak = 0
+            self.overrun_streak_s = 0.0
 
     def summary(self) -> dict[str, Any]:
         """Percentiles over the window, maxima and counters over the run."""

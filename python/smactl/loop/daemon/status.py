@@ -1,9 +1,9 @@
 """Status and health: the dict `smactl status` gets, the one-line `STATUS=` for systemd, and
 the health that gates the watchdog.
 
-Healthy = the loop on time (no run of overruns longer than the streak limit), the logger alive
-and the DAQ answering. A fault of one actuator is not unhealthy: that actuator is safe and the
-loop runs.
+Healthy = the loop on time (no run of overruns longer than the streak limit or than
+`LATE_FOR_S` seconds), the logger alive and the DAQ answering. A fault of one actuator is not
+unhealthy: that actuator is safe and the loop runs.
 """
 
 from __future__ import annotations
@@ -15,6 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from smactl.loop.daemon.process import Daemon
+
+#: A run of overruns whose work lasted this long (s) is unhealthy however few periods it took:
+#: one `read()` blocking for 200 ms is as bad as many short overruns.
+LATE_FOR_S = 0.5
 
 
 class Health:
@@ -28,8 +32,10 @@ class Health:
         changes."""
         assert d.log and d.loop
         reasons = []
-        if d.stats.overrun_streak >= streak_limit:
-            reasons.append(f"{d.stats.overrun_streak} overruns in a row")
+        streak = d.stats.overrun_streak
+        if streak >= streak_limit or d.stats.overrun_streak_s >= LATE_FOR_S:
+            late = d.stats.overrun_streak_s
+            reasons.append(f"{streak} overruns in a row ({late:.2f} s late work)")
         if d.log.error is not None:
             reasons.append(f"log writer failed: {d.log.error}")
         if not d.loop.daq_ok:

@@ -1,138 +1,51 @@
-"""One control period for every actuator: read the DAQ, step all controllers in one Rust call
-(GIL released), command the currents, log state, control and events.
+"""`ControlLoop`: one control period for every actuator, and what it does when the DAQ fails.
 
-This is the single loop body behind `smactl run` (the daemon paces it on a monotonic clock),
-`smactl sim` and `smactl demo` (time advanced by the simulated backend). It never blocks on
-logging: `log` must be non-blocking (see `smactl.mcaplog`).
+It never blocks on logging: `log` must be non-blocking (see `smactl.mcaplog`).
 
-Safety floor (SPEC section 7), per actuator: a reading that is missing, stale (older than the
-actuator's `stale_after_s` on the backend's clock), non-finite or outside the controller's valid
-strain range, or a DAQ that failed, puts the actuator at zero current in every mode (open loop
+Safety floor (SPEC section 7), per actuator: a reading refused by `checks` (missing, stale on
+either clock, from a clock that went back, frozen, non-finite, outside the controller's valid
+strain range) or a DAQ that failed puts the actuator at zero current in every mode (open loop
 included) with a fault code saying why (`daq_error`, `sensor_missing`, `sensor_stale`,
-`sensor_non_finite`, `sensor_out_of_range`); the core adds `over_temperature`, `solve_failed`
-and `invalid_command`. Each change of fault is one `/events` message; a DAQ failure is one event
-when it starts and one when it ends, not one per period. An actuator without a reference (strain
-setpoint nan in `mpc`/`pid`, open-loop current nan in `open-loop`) is *idle*: zero current, no
-fault.
+`sensor_clock_backwards`, `sensor_frozen`, `sensor_non_finite`, `sensor_out_of_range`); the
+core adds `over_temperature`, `solve_failed` and `invalid_command`. Each change of fault is one
+`/events` message; a DAQ failure is one event when it starts and one when it ends, not one per
+period. A failed `command()` is answered by commanding zero again, and every actuator shows
+`daq_error` for the period (its output is not known); the event says whether the zero went
+out. With a clock (the daemon), `read()` and `command()` are timed: longer than half a period
+is a `daq_slow` event, longer than the shortest staleness limit a DAQ failure. An actuator
+without a reference (strain setpoint nan in `mpc`/`pid`, open-loop current nan in `open-loop`)
+is *idle*: zero current, no fault.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from smactl import _core, record
+from smactl import _core
 from smactl.daq.base import ActuatorSample, DaqBackend, DaqError, Sample
+from smactl.runner.checks import (
+    PREVIEW_MAX,
+    ActuatorSpec,
+    ActuatorState,
+    Freshness,
+    Refusal,
+    check_reading,
+    limits,
+)
+from smactl.runner.messages import CONTROL, STATE
 
-#: Most future setpoints a step takes (`smactl._core.CONTROLLER_PREVIEW_MAX`).
-PREVIEW_MAX = _core.CONTROLLER_PREVIEW_MAX
+#: A `read()` or `command()` longer than this fraction of the period is an event (`daq_slow`).
+SLOW_IO_FRACTION = 0.5
 
 #: A logging sink: `log(topic, message)`; what it returns (e.g. `McapLogger.log`'s "queued")
 #: is ignored.
 LogFn = Callable[[str, Mapping[str, Any]], object]
 
 MODES = ("mpc", "pid", "open-loop")
-
-
-@dataclass(frozen=True)
-class _MessagePlan:
-    """Where each field of one topic of the record comes from in a period (from
-    `smactl.record`): the loop's `values` (time, mode, what the controller was given), the
-    step's output (cast to the logged type), or the DAQ's sample (nan without one)."""
-
-    given: tuple[str, ...]
-    outputs: tuple[tuple[str, type], ...]
-    sampled: tuple[str, ...]
-
-    @classmethod
-    def of(cls, topic: str) -> _MessagePlan:
-        """The plan of `topic` (`state` or `control`)."""
-        given, outputs, sampled = [], [], []
-        for f in record.fields(topic):
-            if f.source in ("output", "timing"):
-                outputs.append((f.name, f.python_type))
-            elif f.source == "daq" or (f.source == "input" and hasattr(ActuatorSample, f.name)):
-                # What the loop passed on from the sample (strain, resistance) is read from it.
-                sampled.append(f.name)
-            else:
-                given.append(f.name)
-        return cls(tuple(given), tuple(outputs), tuple(sampled))
-
-    def message(
-        self,
-        values: Mapping[str, Any],
-        a: ActuatorSample | None,
-        out: Mapping[str, Any],
-        i: int,
-    ) -> dict[str, Any]:
-        """Actuator `i`'s message of this period (a given value left out when not given)."""
-        msg = {k: values[k] for k in self.given if k in values}
-        for k, cast in self.outputs:
-            msg[k] = cast(out[k][i])
-        for k in self.sampled:
-            msg[k] = getattr(a, k) if a is not None else math.nan
-        return msg
-
-
-_STATE = _MessagePlan.of("state")
-_CONTROL = _MessagePlan.of("control")
-
-
-@dataclass
-class ActuatorSpec:
-    """What the loop needs to build one actuator's controller."""
-
-    name: str
-    model_json: str
-    settings_json: str | None = None
-    preset: str = "default"
-    mode: str = "mpc"
-    #: A reading older than this (s, backend clock) is stale; None: the loop's `stale_after_s`.
-    stale_after_s: float | None = None
-
-
-@dataclass
-class ActuatorState:
-    """Per-actuator bookkeeping the loop keeps between periods."""
-
-    name: str
-    setpoint: float = math.nan
-    #: The setpoints of the next periods (the MPC's reference over its horizon), if known.
-    preview: tuple[float, ...] = ()
-    open_loop_a: float = 0.0
-    fault: str = "none"
-    fault_detail: str = ""
-    last_t: float = math.nan
-    last: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class _Limits:
-    """What the loop checks itself (from the controller settings in force)."""
-
-    stale_after_s: float
-    strain_valid_min: float
-    strain_valid_max: float
-    temperature_limit_c: float
-    #: How many future setpoints the MPC uses (its N2, at most `PREVIEW_MAX`).
-    preview_len: int
-
-
-def _limits(spec: ActuatorSpec, default_stale: float) -> _Limits:
-    s = json.loads(_core.controller_settings(spec.preset, spec.settings_json))
-    stale = spec.stale_after_s if spec.stale_after_s is not None else default_stale
-    return _Limits(
-        stale,
-        s["strain_valid_min"],
-        s["strain_valid_max"],
-        s["temperature_limit_c"],
-        min(int(s["mpc"]["n2"]), PREVIEW_MAX),
-    )
 
 
 def _nolog(topic: str, msg: Mapping[str, Any]) -> None:
@@ -149,6 +62,7 @@ class ControlLoop:
         ts: float,
         log: LogFn | None = None,
         stale_after_s: float | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         if not actuators:
             raise ValueError("at least one actuator is needed")
@@ -170,7 +84,7 @@ class ControlLoop:
                 self.bank.replace(i, a.model_json, a.settings_json, a.preset)
             self.bank.set_mode(i, a.mode)
         self.specs = list(actuators)
-        self.limits = [_limits(a, self.stale_after_s) for a in actuators]
+        self.limits = [limits(a, self.stale_after_s) for a in actuators]
         self.modes = [self.bank.mode(i) for i in range(len(names))]
         self.state = {n: ActuatorState(n) for n in names}
         self.t0: float | None = None
@@ -183,6 +97,13 @@ class ControlLoop:
         self.last_sample: Sample | None = None
         self._read_ok = True
         self._write_ok = True
+        #: The loop's own clock (monotonic, s) for the age of readings and the time `read()`
+        #: and `command()` take; None: the backend's time (simulated runs, where wall time
+        #: means nothing).
+        self.clock = clock
+        self.fresh = [Freshness() for _ in names]
+        #: Whether the DAQ's last read / command was slow (an event marks each slow spell).
+        self._slow = {"read": False, "command": False}
 
     # -- commands from the CLI, experiments or the socket -------------------------------------
 
@@ -233,7 +154,7 @@ class ControlLoop:
         error (and changes nothing) if the new controller cannot be built."""
         i = self.index[spec.name]
         old = self.specs[i]
-        limits = _limits(spec, self.stale_after_s)
+        lim = limits(spec, self.stale_after_s)
         rebuild = (spec.model_json, spec.settings_json, spec.preset) != (
             old.model_json,
             old.settings_json,
@@ -245,19 +166,19 @@ class ControlLoop:
             self.bank.reset(i, t_est if math.isfinite(t_est) else None)
             self.bank.set_mode(i, self.modes[i])
         self.specs[i] = spec
-        self.limits[i] = limits
+        self.limits[i] = lim
         return rebuild
 
     # -- the period ---------------------------------------------------------------------------
 
-    def _daq_failed(self, what: str, e: Exception) -> None:
+    def _daq_failed(
+        self, what: str, e: Exception, outcome: str = "every actuator at zero current"
+    ) -> None:
         self.daq_errors += 1
         kind = "" if isinstance(e, DaqError) else f"{type(e).__name__}: "
         self.daq_error = f"DAQ {what} failed: {kind}{e}"
         if self.daq_ok:
-            self.event(
-                "error", "daq_error", self.daq_error + "; every actuator at zero current", ""
-            )
+            self.event("error", "daq_error", f"{self.daq_error}; {outcome}", "")
         self.daq_ok = False
 
     def _daq_state(self) -> None:
@@ -272,16 +193,60 @@ class ControlLoop:
             self.daq_error = ""
         self.daq_ok = ok
 
+    def _timed(self, what: str, call: Callable[[], Any]) -> Any:
+        """`call()`, timed on the loop's clock: a slow spell is an event, and a call longer than
+        the shortest staleness limit a DAQ failure (`TimeoutError`), since what it returned is
+        that old by then. Exceptions are the caller's."""
+        if self.clock is None:
+            return call()
+        start = self.clock()
+        result = call()
+        took = self.clock() - start
+        slow = took > SLOW_IO_FRACTION * self.ts
+        if slow and not self._slow[what]:
+            self.event(
+                "warning",
+                "daq_slow",
+                f"DAQ {what} took {took * 1e3:.1f} ms "
+                f"(more than {SLOW_IO_FRACTION:g} of the {self.ts * 1e3:g} ms period)",
+                None,
+            )
+        self._slow[what] = slow
+        limit = min(lim.stale_after_s for lim in self.limits)
+        if took > limit:
+            raise TimeoutError(f"took {took:.3f} s (limit {limit:g} s)")
+        return result
+
     def _read(self) -> Sample | None:
         # Any exception of a backend (third-party code too) is a DAQ failure, never the loop's.
         try:
-            sample = self.daq.read()
+            sample: Sample = self._timed("read", self.daq.read)
         except Exception as e:
             self._read_ok = False
             self._daq_failed("read", e)
             return None
         self._read_ok = True
         return sample
+
+    def _command(self, commands: dict[str, float]) -> None:
+        """Commands the currents; on a failure, zero is commanded again and the event says
+        whether that went out (the outputs are unknown otherwise)."""
+        try:
+            self._timed("command", lambda: self.daq.command(commands))
+            self._write_ok = True
+            return
+        except Exception as e:
+            failure = e
+        self._write_ok = False
+        try:
+            self.daq.command(dict.fromkeys(self.names, 0.0))
+            outcome = "zero current commanded again"
+        except Exception as e:
+            outcome = (
+                f"zero current could not be commanded either ({type(e).__name__}: {e}): "
+                "the driver may still be driving"
+            )
+        self._daq_failed("command", failure, outcome)
 
     def advance(self, dt: float) -> None:
         """Simulated backends: moves their time by `dt`; a failure counts as a DAQ failure."""
@@ -290,24 +255,12 @@ class ControlLoop:
         except Exception as e:
             self._daq_failed("advance", e)
 
-    def _check(self, i: int, a: ActuatorSample | None, t_now: float) -> tuple[str, str] | None:
+    def _check(self, i: int, a: ActuatorSample | None, t_now: float) -> Refusal | None:
         """Why actuator `i`'s reading cannot be used (fault code, detail), or None."""
         if not self._read_ok:
             return "daq_error", self.daq_error
-        if a is None or not math.isfinite(a.t):
-            return "sensor_missing", "no reading from the DAQ"
-        lim = self.limits[i]
-        age = t_now - a.t
-        if not age <= lim.stale_after_s:
-            return "sensor_stale", f"last reading {age:.3f} s old (limit {lim.stale_after_s:g} s)"
-        if not math.isfinite(a.strain):
-            return "sensor_non_finite", f"strain reads {a.strain}"
-        if not lim.strain_valid_min <= a.strain <= lim.strain_valid_max:
-            return "sensor_out_of_range", (
-                f"strain {a.strain:g} outside the valid range "
-                f"[{lim.strain_valid_min:g}, {lim.strain_valid_max:g}]"
-            )
-        return None
+        now = self.clock() if self.clock is not None else t_now
+        return check_reading(a, t_now, now, self.fresh[i], self.limits[i])
 
     def event(self, level: str, code: str, message: str, actuator: str | None) -> None:
         """Logs an event on `/events` (`actuator` None: the loop's or the DAQ's own)."""
@@ -330,7 +283,7 @@ class ControlLoop:
         res = np.full(n, np.nan)
         valid = np.zeros(n, dtype=bool)
         readings: list[ActuatorSample | None] = [None] * n
-        why: list[tuple[str, str] | None] = [None] * n
+        why: list[Refusal | None] = [None] * n
         for i, name in enumerate(self.names):
             a = sample.actuators.get(name) if sample else None
             readings[i] = a
@@ -353,12 +306,7 @@ class ControlLoop:
                 preview[i, : len(pv)] = pv
         out = self.bank.step(strain, setp, res, valid, open_loop, preview)
         commands = {nm: float(out["command_a"][i]) for i, nm in enumerate(self.names)}
-        try:
-            self.daq.command(commands)
-            self._write_ok = True
-        except Exception as e:
-            self._write_ok = False
-            self._daq_failed("command", e)
+        self._command(commands)
         self._daq_state()
         results = {}
         for i, name in enumerate(self.names):
@@ -370,9 +318,7 @@ class ControlLoop:
             )
         return results
 
-    def _fault(
-        self, i: int, out: Mapping[str, Any], why: tuple[str, str] | None, idle: bool
-    ) -> tuple[str, str]:
+    def _fault(self, i: int, out: Mapping[str, Any], why: Refusal | None, idle: bool) -> Refusal:
         """The fault code in force and its detail, refining the core's `sensor_invalid`."""
         core = out["fault"][i]
         if core == "sensor_invalid" or (core == "none" and why is not None):
@@ -397,13 +343,15 @@ class ControlLoop:
         a: ActuatorSample | None,
         out: Mapping[str, Any],
         setpoint: float,
-        why: tuple[str, str] | None = None,
+        why: Refusal | None = None,
         idle: bool = False,
         inputs: Mapping[str, Any] | None = None,
     ) -> dict[str, Any]:
         t = self.t_last
         st = self.state[name]
         fault, detail = self._fault(i, out, why, idle)
+        if not self._write_ok:  # what the driver does now is unknown: say so per actuator
+            fault, detail = "daq_error", self.daq_error
         if fault != st.fault:
             if fault == "none":
                 self.event("info", "fault_cleared", f"fault cleared (was {st.fault})", name)
@@ -420,9 +368,9 @@ class ControlLoop:
                 name,
             )
         values = {"t": t, "mode": self.modes[i], **(inputs or {}), "setpoint": float(setpoint)}
-        state = _STATE.message(values, a, out, i)
+        state = STATE.message(values, a, out, i)
         state["fault"] = fault
-        control = _CONTROL.message(values, a, out, i)
+        control = CONTROL.message(values, a, out, i)
         self.log(f"/sma/{name}/state", state)
         self.log(f"/sma/{name}/control", control)
         st.last = {**state, **control}

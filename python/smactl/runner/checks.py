@@ -1,0 +1,164 @@
+"""What the loop checks of each reading before a controller may use it (SPEC section 7).
+
+A reading is refused (its actuator to zero current, with a fault code saying why) when it is
+missing, stale, from a clock that ran backwards, frozen, non-finite or outside the controller's
+valid strain range.
+
+Time you can trust: a reading's age is judged on two clocks, and the larger counts. One is the
+backend's own (`t` of the sample against `t` of the reading); the other is the loop's clock
+(monotonic in the daemon), against when the loop last saw the reading *change*. A backend that
+returns the same sample again, or whose clock stalls, is stale on the loop's clock however
+fresh it says it is. A reading whose time goes back is refused (`sensor_clock_backwards`), and
+bit-identical values for longer than `frozen_after_s` on a channel whose noise makes repeats
+implausible are refused too (`sensor_frozen`; off by default, since quantised channels repeat).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from smactl import _core
+from smactl.daq.base import ActuatorSample
+
+#: Most future setpoints a step takes (`smactl._core.CONTROLLER_PREVIEW_MAX`).
+PREVIEW_MAX = _core.CONTROLLER_PREVIEW_MAX
+
+#: A refusal: the fault code and its detail.
+Refusal = tuple[str, str]
+
+
+@dataclass
+class ActuatorSpec:
+    """What the loop needs to build one actuator's controller."""
+
+    name: str
+    model_json: str
+    settings_json: str | None = None
+    preset: str = "default"
+    mode: str = "mpc"
+    #: A reading older than this (s, on either clock) is stale; None: the loop's
+    #: `stale_after_s`.
+    stale_after_s: float | None = None
+    #: Bit-identical readings for longer than this (s, loop clock) are a frozen sensor; None:
+    #: not checked (a quantised channel repeats legitimately).
+    frozen_after_s: float | None = None
+
+
+@dataclass
+class ActuatorState:
+    """Per-actuator bookkeeping the loop keeps between periods."""
+
+    name: str
+    setpoint: float = math.nan
+    #: The setpoints of the next periods (the MPC's reference over its horizon), if known.
+    preview: tuple[float, ...] = ()
+    open_loop_a: float = 0.0
+    fault: str = "none"
+    fault_detail: str = ""
+    last_t: float = math.nan
+    last: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the loop checks itself (from the controller settings in force)."""
+
+    stale_after_s: float
+    strain_valid_min: float
+    strain_valid_max: float
+    temperature_limit_c: float
+    #: How many future setpoints the MPC uses (its N2, at most `PREVIEW_MAX`).
+    preview_len: int
+    frozen_after_s: float | None = None
+
+
+def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
+    """The limits of `spec` (its controller settings; `default_stale` if it names none)."""
+    s = json.loads(_core.controller_settings(spec.preset, spec.settings_json))
+    stale = spec.stale_after_s if spec.stale_after_s is not None else default_stale
+    return Limits(
+        stale,
+        s["strain_valid_min"],
+        s["strain_valid_max"],
+        s["temperature_limit_c"],
+        min(int(s["mpc"]["n2"]), PREVIEW_MAX),
+        spec.frozen_after_s,
+    )
+
+
+def _raw(a: ActuatorSample) -> tuple[float, float, float]:
+    """The measured values of a reading (what a frozen sensor repeats)."""
+    return (a.strain, a.current_a, a.voltage_v)
+
+
+@dataclass
+class Freshness:
+    """One actuator's readings as the loop saw them arrive, on the loop's clock."""
+
+    #: Backend time of the latest reading seen.
+    t: float = math.nan
+    #: Loop clock when a reading with a later `t` last arrived.
+    arrived: float = math.nan
+    #: Loop clock since which the measured values have not changed, and those values.
+    same_since: float = math.nan
+    raw: tuple[float, float, float] | None = None
+
+    def see(self, a: ActuatorSample, now: float) -> Refusal | None:
+        """Takes in this period's reading; a refusal if its time went back."""
+        if math.isfinite(self.t) and a.t < self.t:
+            back = self.t - a.t
+            self.t = a.t  # re-based: readings moving on from here are new again
+            return "sensor_clock_backwards", f"reading time went back {back:.6g} s"
+        if not a.t == self.t:  # a new reading (or the first)
+            self.t, self.arrived = a.t, now
+            raw = _raw(a)
+            if raw != self.raw:
+                self.raw, self.same_since = raw, now
+        return None
+
+    def age(self, now: float) -> float:
+        """Loop-clock time since a new reading last arrived (inf before the first)."""
+        return now - self.arrived if math.isfinite(self.arrived) else math.inf
+
+    def frozen_for(self, now: float) -> float:
+        """Loop-clock time the measured values have stayed bit-identical."""
+        return now - self.same_since if math.isfinite(self.same_since) else 0.0
+
+
+def check_reading(
+    a: ActuatorSample | None,
+    t_now: float,
+    now: float,
+    seen: Freshness,
+    lim: Limits,
+) -> Refusal | None:
+    """Why reading `a` cannot be used (fault code, detail), or None. `t_now`: the sample's
+    time (backend clock); `now`: the loop's clock; `seen`: this actuator's history."""
+    if a is None or not math.isfinite(a.t):
+        return "sensor_missing", "no reading from the DAQ"
+    back = seen.see(a, now)
+    # Old on the backend's own clock first: a reading older than allowed is stale even when it
+    # is also older than the one before.
+    age = t_now - a.t
+    if back is None and age <= lim.stale_after_s:
+        age = max(age, seen.age(now))
+    if not age <= lim.stale_after_s:
+        return "sensor_stale", f"last reading {age:.3f} s old (limit {lim.stale_after_s:g} s)"
+    if back is not None:
+        return back
+    if not math.isfinite(a.strain):
+        return "sensor_non_finite", f"strain reads {a.strain}"
+    if not lim.strain_valid_min <= a.strain <= lim.strain_valid_max:
+        return "sensor_out_of_range", (
+            f"strain {a.strain:g} outside the valid range "
+            f"[{lim.strain_valid_min:g}, {lim.strain_valid_max:g}]"
+        )
+    frozen = seen.frozen_for(now)
+    if lim.frozen_after_s is not None and frozen > lim.frozen_after_s:
+        return "sensor_frozen", (
+            f"readings bit-identical for {frozen:.3f} s (limit {lim.frozen_after_s:g} s)"
+        )
+    return None
