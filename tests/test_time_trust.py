@@ -195,8 +195,8 @@ def test_a_failed_zero_says_the_driver_may_still_drive(model_json: str) -> None:
     daq.fail_command = daq.fail_zero = True
     assert _periods(loop, 1)[0]["fault"] == "daq_error"
     (e,) = [e for e in events if e["code"] == "daq_error" and not e["actuator"]]
-    assert "could not be commanded either" in e["message"] and "may still be driving" in (
-        e["message"]
+    assert (
+        "could not be commanded either" in e["message"] and "may still be driving" in (e["message"])
     )
 
 
