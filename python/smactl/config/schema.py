@@ -137,6 +137,13 @@ class DaemonConfig(_Section):
         description="Capacity (messages) of the logger's queue; when full, messages are dropped "
         "and counted, never waited for.",
     )
+    on_log_error: Literal["safe", "continue"] | None = Field(
+        None,
+        description='What the loop does when the log stops (disk full, file removed): "safe" '
+        "puts every actuator at zero current until a restart (the run is not recorded any "
+        'more), "continue" keeps controlling, unhealthy. Reported either way (stderr, '
+        "STATUS=, status). Default: safe on a hardware backend, continue on a simulated one.",
+    )
     watchdog: Boolean = Field(
         True,
         description="Send WATCHDOG=1 to systemd while the loop is healthy (only when systemd "

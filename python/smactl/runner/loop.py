@@ -102,6 +102,8 @@ class ControlLoop:
         #: means nothing).
         self.clock = clock
         self.fresh = [Freshness() for _ in names]
+        #: A fault every actuator is held in, whatever it reads (`hold_safe`), or None.
+        self.held: tuple[str, str] | None = None
         #: Whether the DAQ's last read / command was slow (an event marks each slow spell).
         self._slow = {"read": False, "command": False}
 
@@ -168,6 +170,14 @@ class ControlLoop:
         self.specs[i] = spec
         self.limits[i] = lim
         return rebuild
+
+    def hold_safe(self, code: str, detail: str) -> None:
+        """Holds every actuator in its safe state (zero current, fault `code`) from the next
+        period on, until the loop is rebuilt: for a failure nothing here can undo (the log
+        stopped)."""
+        if self.held is None:
+            self.held = (code, detail)
+            self.event("critical", code, f"{detail}; every actuator held at zero current", None)
 
     # -- the period ---------------------------------------------------------------------------
 
@@ -260,7 +270,8 @@ class ControlLoop:
         if not self._read_ok:
             return "daq_error", self.daq_error
         now = self.clock() if self.clock is not None else t_now
-        return check_reading(a, t_now, now, self.fresh[i], self.limits[i])
+        why = check_reading(a, t_now, now, self.fresh[i], self.limits[i])
+        return self.held or why
 
     def event(self, level: str, code: str, message: str, actuator: str | None) -> None:
         """Logs an event on `/events` (`actuator` None: the loop's or the DAQ's own)."""

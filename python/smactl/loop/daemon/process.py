@@ -106,6 +106,9 @@ class Daemon:
         self.reloader = Reloader(self)
         self.health = Health()
         self._loop_errors = 0
+        #: What a stopped log does to the outputs (`[daemon] on_log_error`, resolved at start).
+        self.on_log_error = "safe"
+        self._log_failed = False
         self._wake_r: int | None = None
 
     # -- the outside's handles ---------------------------------------------------------------
@@ -237,6 +240,9 @@ class Daemon:
                 backend.close()
             raise DaemonError(f"cannot open the DAQ ({describe(backend)}): {err}") from err
         self.backend = backend
+        self.on_log_error = config.daemon.on_log_error or (
+            "safe" if backend.hardware else "continue"
+        )
         self.channels = {
             s.name: SensorChannel(s.name, s.calibration, s.switched_on_s) for s in sensors
         }
@@ -366,6 +372,7 @@ class Daemon:
             if stopping:
                 return 0
             healthy = self.health.check(self, streak_limit)
+            self._check_log()
             if not ready:
                 ready = True
                 self.notify.ready(self.status_line())
@@ -405,6 +412,21 @@ class Daemon:
                 "wall_time_s": time.time(),
             },
         )
+
+    def _check_log(self) -> None:
+        """Once the log has stopped: say so where it can still be read (stderr, `STATUS=`;
+        `/events` is gone) and, with `on_log_error = "safe"`, hold every actuator at zero."""
+        assert self.log and self.loop
+        if self.log.error is None or self._log_failed:
+            return
+        self._log_failed = True
+        safe = self.on_log_error == "safe"
+        then = "every actuator held at zero current until a restart" if safe else "control goes on"
+        msg = f"the log stopped ({self.log.error}): {then}, unrecorded"
+        self.say(f"error: {msg}")
+        self.notify.status(msg)
+        if safe:
+            self.loop.hold_safe("log_failed", f"the log stopped: {self.log.error}")
 
     def _loop_error(self, err: Exception) -> None:
         assert self.config and self.log and self.loop

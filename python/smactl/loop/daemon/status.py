@@ -95,7 +95,7 @@ def status(d: Daemon, healthy: bool) -> dict[str, Any]:
         "unhealthy": list(d.health.unhealthy),
         "actuators": _actuators(d),
         "loop": d.stats.summary(),
-        "log": d.log.stats(),
+        "log": {**d.log.stats(), "on_error": d.on_log_error},
         "daq": {"ok": loop.daq_ok, "errors": loop.daq_errors, "error": loop.daq_error},
         "reload": dict(d.reloader.info),
     }
