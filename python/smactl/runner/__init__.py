@@ -8,8 +8,10 @@ This is the single loop body behind `smactl run` (the daemon paces it on a monot
 - `checks`: what a reading must pass before a controller may use it (stale, clock, frozen,
   range), `ActuatorSpec` and the limits from the controller settings.
 - `messages`: the state and control messages from the record's one definition.
+- `latch`: a latched fault (code, detail, when), held until a person clears it.
 
-Inside the package `loop` imports the other two; `messages` and `checks` import no sibling.
+Inside the package `loop` imports the others; `messages`, `checks` and `latch` import no
+sibling.
 """
 
 from smactl.runner.checks import PREVIEW_MAX, ActuatorSpec, ActuatorState

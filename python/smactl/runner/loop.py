@@ -20,7 +20,8 @@ is *idle*: zero current, no fault.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+import time
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ from smactl.runner.checks import (
     check_reading,
     limits,
 )
+from smactl.runner.latch import Latch
 from smactl.runner.messages import CONTROL, STATE
 
 #: A `read()` or `command()` longer than this fraction of the period is an event (`daq_slow`).
@@ -63,6 +65,8 @@ class ControlLoop:
         log: LogFn | None = None,
         stale_after_s: float | None = None,
         clock: Callable[[], float] | None = None,
+        latching: bool = False,
+        self_clearing: Collection[str] = (),
     ) -> None:
         if not actuators:
             raise ValueError("at least one actuator is needed")
@@ -104,6 +108,14 @@ class ControlLoop:
         self.fresh = [Freshness() for _ in names]
         #: A fault every actuator is held in, whatever it reads (`hold_safe`), or None.
         self.held: tuple[str, str] | None = None
+        #: Latched faults (`latching`): every fault but the `self_clearing` ones holds its
+        #: actuator at zero current until `clear`; `latch_changes` counts changes (to save).
+        self.latching = latching
+        self.self_clearing = frozenset(self_clearing)
+        self.latches: dict[str, Latch] = {}
+        self.latch_changes = 0
+        #: What each actuator's own checks found this period, latch or not (the cause).
+        self.cause: dict[str, Refusal | None] = dict.fromkeys(names)
         #: Whether the DAQ's last read / command was slow (an event marks each slow spell).
         self._slow = {"read": False, "command": False}
 
@@ -170,6 +182,43 @@ class ControlLoop:
         self.specs[i] = spec
         self.limits[i] = lim
         return rebuild
+
+    def latch(self, name: str, code: str, detail: str) -> None:
+        """Latches `code` on actuator `name`: zero current until `clear` (also used to restore
+        the latches saved before a restart)."""
+        self.latches[name] = Latch(code, detail, self.t_last, time.time())
+        self.latch_changes += 1
+
+    def clear(self, name: str) -> str | None:
+        """Clears `name`'s latch; the reason it cannot be cleared, or None when it was. Refused
+        while the cause is still there (a bad reading, a failing DAQ, an estimated temperature
+        over the limit); after a clear the controller restarts from the current temperature
+        estimate (model memory, EKF and PID state reset) with no reference: idle at zero
+        current until it is given one."""
+        latch = self.latches.get(name)
+        if latch is None:
+            return f"{name}: nothing latched"
+        daq = None if self.daq_ok else ("daq_error", self.daq_error)
+        cause = self.cause[name] or daq or self._hot(name)
+        if cause is not None:
+            return f"{name}: the cause is still present: {cause[0]}: {cause[1]}"
+        i = self.index[name]
+        t_est = float(self.state[name].last.get("temperature_c", math.nan))
+        self.bank.reset(i, t_est if math.isfinite(t_est) else None)
+        self.bank.set_mode(i, self.modes[i])
+        self.set_setpoint(name, math.nan)
+        self.set_open_loop(name, math.nan)
+        del self.latches[name]
+        self.latch_changes += 1
+        return None
+
+    def _hot(self, name: str) -> Refusal | None:
+        """An over-temperature that outlasts the latch: the estimate still over its limit."""
+        t_est = float(self.state[name].last.get("temperature_c", math.nan))
+        limit = self.limits[self.index[name]].temperature_limit_c
+        if t_est > limit:
+            return "over_temperature", f"estimated {t_est:.1f} C, limit {limit:g} C"
+        return None
 
     def hold_safe(self, code: str, detail: str) -> None:
         """Holds every actuator in its safe state (zero current, fault `code`) from the next
@@ -267,11 +316,16 @@ class ControlLoop:
 
     def _check(self, i: int, a: ActuatorSample | None, t_now: float) -> Refusal | None:
         """Why actuator `i`'s reading cannot be used (fault code, detail), or None."""
+        name = self.names[i]
+        why: Refusal | None
         if not self._read_ok:
-            return "daq_error", self.daq_error
-        now = self.clock() if self.clock is not None else t_now
-        why = check_reading(a, t_now, now, self.fresh[i], self.limits[i])
-        return self.held or why
+            why = "daq_error", self.daq_error
+        else:
+            now = self.clock() if self.clock is not None else t_now
+            why = self.held or check_reading(a, t_now, now, self.fresh[i], self.limits[i])
+        self.cause[name] = why
+        latch = self.latches.get(name)
+        return latch.refusal(name) if latch is not None else why
 
     def event(self, level: str, code: str, message: str, actuator: str | None) -> None:
         """Logs an event on `/events` (`actuator` None: the loop's or the DAQ's own)."""
@@ -363,6 +417,12 @@ class ControlLoop:
         fault, detail = self._fault(i, out, why, idle)
         if not self._write_ok:  # what the driver does now is unknown: say so per actuator
             fault, detail = "daq_error", self.daq_error
+        latch = self.latches.get(name)
+        if latch is None and self.latching and fault not in ("none", *self.self_clearing):
+            self.latch(name, fault, detail)
+            latch = self.latches[name]
+        if latch is not None:
+            fault, detail = latch.refusal(name)
         if fault != st.fault:
             if fault == "none":
                 self.event("info", "fault_cleared", f"fault cleared (was {st.fault})", name)
