@@ -3,6 +3,7 @@
 - `problems`: `Problem` (key, value, reason) and `ConfigError`, how every check reports.
 - `paths`: the default control socket and log directory.
 - `schema`: the file's sections as pydantic models (every key, default and limit).
+- `parse`: TOML text to a dict, a parser's every failure a `Problem` naming line and key.
 - `load`: `load_config(path)` / `validate_config(data)`, all of a file's problems at once.
 - `settings`: the one settings merge, preset <- file <- config <- command line, for the
   controller, MPC, EKF and PID (`merge`, `merged_patch`, `resolve`, `controller_settings`).

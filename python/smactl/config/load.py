@@ -10,13 +10,13 @@ file (the backend's module, the model files) are the daemon's (`smactl.daq.plugi
 from __future__ import annotations
 
 import os
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from smactl.config.parse import parse_toml
 from smactl.config.problems import MISSING, ConfigError, Problem, from_validation
 from smactl.config.schema import (
     ActuatorConfig,
@@ -108,10 +108,7 @@ def load_config(path: str | os.PathLike[str], env: Mapping[str, str] | None = No
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError([Problem("<file>", str(path), f"cannot read: {err}")], path) from err
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError([Problem("<file>", str(path), f"invalid TOML: {err}")], path) from err
+    data = parse_toml(text, path)
     config = validate_config(data, base_dir=path.resolve().parent, env=env, source=path)
     config.set_file(path.resolve(), text)
     return config

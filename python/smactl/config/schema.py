@@ -84,9 +84,20 @@ def _path_string(value: Any) -> Any:
 PathValue = Annotated[Path, BeforeValidator(_path_string)]
 
 
+def _expand(path: Path) -> Path:
+    """`path` with `~` or `~user` expanded; `ValueError` (a config problem) when there is no
+    such user or no home directory, which `Path.expanduser` raises as a `RuntimeError`."""
+    try:
+        return path.expanduser()
+    except RuntimeError as err:
+        raise ValueError(
+            f"cannot expand {path.parts[0]!r}: no such user or home directory"
+        ) from err
+
+
 def _resolve(path: Path, info: ValidationInfo) -> Path:
     """Make `path` absolute: relative to the config file's directory (context `base_dir`)."""
-    path = path.expanduser()
+    path = _expand(path)
     if path.is_absolute():
         return path
     base = (info.context or {}).get("base_dir")
@@ -195,7 +206,7 @@ class DaqConfig(_Section):
         are relative to the config file's folder, like every other path in the file."""
         key = _FILE_OPTIONS.get(info.data.get("backend", ""))
         v = value.get(key) if key else None
-        if key and isinstance(v, str) and v and not Path(v).expanduser().is_absolute():
+        if key and isinstance(v, str) and v and not _expand(Path(v)).is_absolute():
             return {**value, key: str(_resolve(Path(v), info))}
         return value
 

@@ -215,20 +215,22 @@ class Daemon:
                 flush_s=config.daemon.log_flush_s,
             )
         except OSError as err:
-            raise DaemonError(f"cannot create the log in {config.daemon.log_dir}: {err}") from err
+            raise DaemonError(
+                f"daemon.log_dir = {str(config.daemon.log_dir)!r}: cannot create the log: {err}"
+            ) from err
         # The socket before the DAQ: a second daemon must fail here, before it touches the
         # outputs the first one drives.
         self.t0 = time.monotonic()
         try:
             self.server = ControlServer(config, on_request=self._on_request).start()
-        except ControlError as err:
+        except (ControlError, OSError) as err:  # OSError: its directory cannot be made
             path = self.log.path
             self.log.close()
             self.log = None
             if path is not None:
                 with contextlib.suppress(OSError):
                     path.unlink()
-            raise DaemonError(str(err)) from err
+            raise DaemonError(f"daemon.socket = {str(config.daemon.socket)!r}: {err}") from err
         try:
             backend.open(config.actuator_names(), config.sensor_names())
         except Exception as err:  # a plugin may raise anything
