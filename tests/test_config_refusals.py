@@ -15,6 +15,11 @@ PYTHON = sys.executable
 #: (name, TOML text with {logs} and {sock} to fill in, what the error must say)
 BAD = [
     (
+        "socket_under_sys",
+        '[daemon]\nsocket = "/sys/smactl/ctl.sock"\nlog_dir = "{logs}"\n[[actuator]]\nname = "a"\n',
+        "daemon.socket = '/sys/smactl/ctl.sock'",
+    ),
+    (
         "log_dir_of_no_user",
         '[daemon]\nsocket = "{sock}"\nlog_dir = "~nosuchuser/x"\n[[actuator]]\nname = "a"\n',
         "daemon.log_dir = '~nosuchuser/x': cannot expand '~nosuchuser'",

@@ -177,6 +177,28 @@ class CanOptions(BaseModel):
     )
 
 
+def open_bus(options: CanOptions) -> can.BusABC:
+    """The python-can bus `options` name (interface, channel, bitrate, further keywords);
+    `DaqError` when it cannot be opened. Opening sends nothing."""
+    kwargs = dict(options.bus_kwargs)
+    if options.bitrate is not None:
+        kwargs["bitrate"] = options.bitrate
+    try:
+        return can.Bus(interface=options.interface, channel=options.channel, **kwargs)
+    except Exception as err:  # python-can raises many types for a missing interface
+        raise DaqError(f"cannot open CAN bus {options.interface}:{options.channel}: {err}") from err
+
+
+def probe_bus(options: Mapping[str, Any]) -> None:
+    """Open the bus of the backend's `[daq.options]` and shut it down at once, sending nothing
+    (`smactl config check`): `DaqError` if `smactl run` could not open it."""
+    try:
+        parsed = CanOptions.model_validate(options)
+    except ValidationError as err:
+        raise DaqError(f"invalid can backend options: {err}") from err
+    open_bus(parsed).shutdown()
+
+
 @dataclass(slots=True)
 class _PendingBridge:
     seq: int
@@ -245,17 +267,7 @@ class CanBackend:
         self._bridges = {
             n: deque(maxlen=self.options.max_bridge_samples) for n in self._sen_channel
         }
-        kwargs = dict(self.options.bus_kwargs)
-        if self.options.bitrate is not None:
-            kwargs["bitrate"] = self.options.bitrate
-        try:
-            self._bus = can.Bus(
-                interface=self.options.interface, channel=self.options.channel, **kwargs
-            )
-        except Exception as err:  # python-can raises many types for a missing interface
-            raise DaqError(
-                f"cannot open CAN bus {self.options.interface}:{self.options.channel}: {err}"
-            ) from err
+        self._bus = open_bus(self.options)
         self._closed = False
         self._t0 = time.time()
         self._send_all_zero(STATE_RUNNING)

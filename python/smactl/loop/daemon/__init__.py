@@ -8,6 +8,8 @@ paces it and wires it to the rest, one module a part:
 
 - `prepare`: from the config to controllers and sensor chains, checked before anything is
   driven; `check` is `smactl config check`; what a reload may not change.
+- `preflight`: what `run` will need from the system (log directory, socket, CAN bus), checked
+  for `smactl config check` without creating or driving anything.
 - `process`: `Daemon`: start-up, the paced period loop, signals, the safe shut-down.
 - `commands`: the socket's commands applied between two periods; trajectories followed.
 - `reload`: SIGHUP / `reload`: read and checked on a helper thread, applied between periods.
@@ -31,7 +33,7 @@ re-reads the files: a changed file replaces the chain (the thermal state follows
 bad one refuses the reload and keeps the old config, as a bad actuator model does.
 
 Inside the package, `process` imports the others; `reload` and `status` see the `Daemon` only
-as a type; `commands`, `prepare` and `stats` import no sibling.
+as a type; `commands` and `stats` import no sibling, `prepare` only `preflight`, which imports none.
 """
 
 from smactl.loop.daemon.prepare import (

@@ -16,6 +16,7 @@ from smactl.config.problems import ConfigError, Problem
 from smactl.config.schema import Config
 from smactl.config.settings import controller_settings
 from smactl.daq.plugins import check_config
+from smactl.loop.daemon.preflight import system_problems
 from smactl.mcaplog import LogAttachment
 from smactl.model import ModelError, parse_model
 from smactl.runner import ActuatorSpec
@@ -157,10 +158,18 @@ def prepare_all(config: Config) -> tuple[list[PreparedActuator], list[PreparedSe
 
 def check(path: str | os.PathLike[str]) -> tuple[Config, list[PreparedActuator]]:
     """`smactl config check`: the config's checks, the backend's, every actuator's model and
-    controller settings and every sensor's calibration file (`ConfigError` with every
-    problem)."""
+    controller settings, every sensor's calibration file, and what `smactl run` will need from
+    the system (`preflight`: log directory, socket, CAN bus); `ConfigError` with every
+    problem."""
     config = check_config(path)
-    return config, prepare_all(config)[0]
+    problems = system_problems(config)
+    try:
+        actuators = prepare_all(config)[0]
+    except ConfigError as err:
+        problems = err.problems + problems
+    if problems:
+        raise ConfigError(problems, config.source)
+    return config, actuators
 
 
 def config_attachment(config: Config) -> LogAttachment:

@@ -1,0 +1,112 @@
+"""What `smactl run` will need from the system, checked by `smactl config check` without
+creating or driving anything: a log directory it can create or write in, a control socket path
+it can bind (length, directory), and for the `can` backend a bus that opens.
+
+Each check does what `run` will do in the smallest way that leaves nothing behind: a directory
+or file is created under a temporary name and removed at once (as root, permission bits say
+nothing: only trying tells whether `/sys` or `/proc` accept it), a CAN bus is opened and shut
+down with no frame sent. A daemon already listening on the socket is not a problem here: a
+config is checked beside the daemon it is about to be reloaded into.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from pathlib import Path
+
+from smactl.config.problems import Problem
+from smactl.config.schema import Config
+from smactl.daq.base import DaqError
+from smactl.loop.control.protocol import ControlError
+
+# transport's own check, imported rather than copied; `_check_dir` is private there (it also
+# creates a missing directory, so it is only called here on one that exists).
+from smactl.loop.control.transport import _check_dir
+
+#: Longest AF_UNIX socket path in bytes (sun_path is 108 bytes with its NUL), as `bind` refuses.
+MAX_SOCKET_PATH_BYTES = 107
+
+
+def system_problems(config: Config) -> list[Problem]:
+    """Everything `run` would refuse at start about the log directory, the socket and the
+    DAQ's bus, as problems naming the key."""
+    daemon = config.daemon
+    assert daemon.log_dir is not None and daemon.socket is not None
+    problems = [p for p in (log_dir_problem(daemon.log_dir),) if p is not None]
+    problems += socket_problems(daemon.socket)
+    if config.daq.backend == "can":
+        problems += can_bus_problems(config)
+    return problems
+
+
+def log_dir_problem(log_dir: Path) -> Problem | None:
+    """`daemon.log_dir`: an existing directory a file can be created in, or a missing one that
+    can be created (its nearest existing parent takes a new directory)."""
+    reason = writable_dir(log_dir)
+    return None if reason is None else Problem("daemon.log_dir", str(log_dir), reason)
+
+
+def socket_problems(path: Path) -> list[Problem]:
+    """`daemon.socket`: short enough for AF_UNIX, in a directory `bind` accepts (see
+    `transport._check_dir`) or can create, and not an existing file that is not a socket."""
+    out: list[Problem] = []
+    if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
+        out.append(
+            Problem(
+                "daemon.socket",
+                str(path),
+                f"too long for AF_UNIX ({len(os.fsencode(path))} bytes, max "
+                f"{MAX_SOCKET_PATH_BYTES})",
+            )
+        )
+    reason = _socket_dir_reason(path.parent)
+    if reason is None and os.path.lexists(path) and not stat.S_ISSOCK(path.lstat().st_mode):
+        reason = f"{path} exists and is not a socket"
+    if reason is not None:
+        out.append(Problem("daemon.socket", str(path), reason))
+    return out
+
+
+def _socket_dir_reason(d: Path) -> str | None:
+    if not d.exists():
+        return writable_dir(d)
+    try:
+        _check_dir(d)
+    except ControlError as err:
+        return str(err)
+    return writable_dir(d)
+
+
+def can_bus_problems(config: Config) -> list[Problem]:
+    """`daq.options` of the `can` backend: its bus opens (and is shut down at once)."""
+    from smactl.daq.can import probe_bus  # python-can is imported only for a can config
+
+    try:
+        probe_bus(config.daq.options)
+    except DaqError as err:
+        return [Problem("daq.options", dict(config.daq.options), str(err))]
+    return []
+
+
+def writable_dir(d: Path) -> str | None:
+    """Why `d` cannot be used as a directory to create files in (None: it can): it exists and
+    takes a new file, or it is missing and its nearest existing parent takes a new directory.
+    Nothing is left behind."""
+    parent = d
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is not a directory"
+    try:
+        if parent == d:
+            fd, name = tempfile.mkstemp(prefix=".smactl-check-", dir=d)
+            os.close(fd)
+            os.unlink(name)
+        else:
+            os.rmdir(tempfile.mkdtemp(prefix=".smactl-check-", dir=parent))
+    except OSError as err:
+        what = "cannot write in it" if parent == d else f"cannot create it in {parent}"
+        return f"{what}: {err.strerror or err}"
+    return None
