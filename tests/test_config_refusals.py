@@ -59,3 +59,32 @@ def test_bad_config_is_one_line_not_a_traceback(tmp_path: Path, name: str, text:
     run_error = [line for line in got.stderr.splitlines() if "error:" in line]
     assert len(run_error) == 1 and says in run_error[0], got.stderr
     assert not sock.exists() and not list(logs.glob("*.mcap"))  # nothing left behind
+
+
+def test_time_and_size_keys_are_bounded(tmp_path: Path):
+    """`stale_timeout_s = 1e308` was accepted (found 12): no stale check at all. It and the
+    other keys that had no upper bound are refused with the key, the value and the bound."""
+    path = tmp_path / "big.toml"
+    path.write_text(
+        '[daemon]\nexperiment = "' + "e" * 257 + '"\n'
+        '[[actuator]]\nname = "a"\nstale_timeout_s = 1e308\n'
+        '[[sensor]]\nname = "s"\nswitched_on_s = 1e308\n'
+    )
+    got = _cli("config", "check", str(path))
+    assert got.returncode == 1 and "Traceback" not in got.stderr, got.stderr
+    for says in (
+        "actuator[0].stale_timeout_s = 1e+308: Input should be less than or equal to 10",
+        "sensor[0].switched_on_s = 1e+308: Input should be less than or equal to 1000000000",
+        "daemon.experiment = 'eeeee",
+        "String should have at most 256 characters",
+    ):
+        assert says in got.stderr, got.stderr
+    path.write_text(
+        '[daq]\nbackend = "can"\n[daq.options]\ntimeout_s = 1e308\nmax_send_errors = 10000000\n'
+        '[[actuator]]\nname = "a"\n'
+    )
+    got = _cli("config", "check", str(path))
+    assert "daq.options.timeout_s = 1e+308: Input should be less than or equal to 10" in got.stderr
+    assert "daq.options.max_send_errors = 10000000: Input should be less" in got.stderr
+    path.write_text('[[actuator]]\nname = "a"\nstale_timeout_s = 10.0\n')
+    assert _cli("config", "check", str(path)).returncode == 0  # the bound itself is allowed

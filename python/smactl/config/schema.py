@@ -46,6 +46,15 @@ HARD_MAX_CURRENT_A = 2.0
 STRAIN_LIMIT = 0.1
 #: Absolute ceiling of the estimated-temperature limit (C).
 HARD_MAX_TEMPERATURE_C = 250.0
+#: Longest stale timeout (s): 10 of the slowest periods (1 s), 333 of the default 30 ms. The
+#: stale check is what stops a wire being heated on an old reading; a longer timeout would let
+#: that go on for longer than any reading may lag (and 1e308 was accepted: no check at all).
+MAX_STALE_TIMEOUT_S = 10.0
+#: Longest `switched_on_s` (s, about 30 years): the drift model is at its warm state long
+#: before, and the bound keeps the clock arithmetic finite.
+MAX_SWITCHED_ON_S = 1e9
+#: Longest experiment name (characters): it goes into every log's metadata and `status`.
+MAX_EXPERIMENT_CHARS = 256
 #: Names of actuators and sensors: they become MCAP topic segments (`/sma/NAME/state`).
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: Backend names built into smactl; anything else must be `module:Class`.
@@ -155,7 +164,9 @@ class DaemonConfig(_Section):
     )
     experiment: String | None = Field(
         None,
-        description="Optional experiment name, written into the log's `run` metadata.",
+        max_length=MAX_EXPERIMENT_CHARS,
+        description="Optional experiment name, written into the log's `run` metadata "
+        f"(at most {MAX_EXPERIMENT_CHARS} characters).",
     )
 
     @field_validator("socket", "log_dir")
@@ -276,8 +287,10 @@ class ActuatorConfig(_Section):
     stale_timeout_s: Number | None = Field(
         None,
         gt=0.0,
+        le=MAX_STALE_TIMEOUT_S,
         description="A measurement older than this (s) is stale and puts the actuator in its "
-        "safe state. Default: 3 control periods; must be >= one period.",
+        f"safe state. Default: 3 control periods; must be >= one period and <= "
+        f"{MAX_STALE_TIMEOUT_S:g} s.",
     )
     mode: Mode = Field(
         "mpc",
@@ -355,9 +368,10 @@ class SensorConfig(_Section):
     switched_on_s: Number = Field(
         0.0,
         ge=0.0,
+        le=MAX_SWITCHED_ON_S,
         description="How long the bridge excitation had been on when the DAQ was opened (s): "
         "the drift model's thermal state at start (0: switched on with the daemon, a cold "
-        "start; the sim backend's shaft option t_on_s is the same quantity).",
+        "start; the sim backend's shaft option t_on_s is the same quantity; at most 1e9 s).",
     )
 
     @field_validator("calibration")

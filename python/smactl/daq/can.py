@@ -157,7 +157,9 @@ class CanOptions(BaseModel):
     sensor_channels: dict[str, int] | None = Field(
         None, description="Sensor name -> channel 0..15; default: config order"
     )
-    timeout_s: float = Field(0.1, gt=0, description="A measurement older than this reads as nan")
+    timeout_s: float = Field(
+        0.1, gt=0, le=10.0, description="A measurement older than this reads as nan (<= 10 s)"
+    )
     heartbeat_s: float = Field(0.1, gt=0, le=1.0, description="Host heartbeat period")
     device_timeout_ms: int = Field(
         500,
@@ -167,13 +169,16 @@ class CanOptions(BaseModel):
     )
     send_timeout_s: float = Field(0.002, ge=0, le=0.1, description="Per-frame send timeout")
     max_send_errors: int = Field(
-        3, ge=1, description="Consecutive failed sends before the bus counts as failed"
+        3, ge=1, le=1000, description="Consecutive failed sends before the bus counts as failed"
     )
     max_frames_per_read: int = Field(
-        10_000, ge=1, description="Frames drained per read() at most (bounds a flooded bus)"
+        10_000,
+        ge=1,
+        le=1_000_000,
+        description="Frames drained per read() at most (bounds a flooded bus)",
     )
     max_bridge_samples: int = Field(
-        4096, ge=1, description="Bridge samples buffered per sensor between reads"
+        4096, ge=1, le=1_000_000, description="Bridge samples buffered per sensor between reads"
     )
 
 
