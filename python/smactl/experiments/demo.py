@@ -43,12 +43,35 @@ class DemoResult:
     sensing: dict[str, Any] = field(default_factory=dict)
 
 
+#: The identification run's (experiment, controller), as its log is named.
+IDENTIFICATION = ("identification", "none")
+
+
+def wire_runs() -> list[tuple[str, str]]:
+    """(experiment, controller) of every run on the wire after the identification, in order:
+    each experiment with every controller and the oracle, the open-loop ones once."""
+    runs = []
+    for name in experiments.EXPERIMENTS:
+        if name in experiments.OPEN_LOOP:
+            runs.append((name, "none"))
+        else:
+            runs += [(name, c) for c in (*experiments.CONTROLLERS, experiments.ORACLE)]
+    return runs
+
+
+def wire_log_names() -> list[str]:
+    """The file names of the wire's logs the demo writes into its folder (the identification
+    first); the only files of the folder a second run removes."""
+    runs = [IDENTIFICATION, *wire_runs()]
+    return [experiments.log_name(name, ctrl) for name, ctrl in runs]
+
+
 def _identify(
     out: Path, plant: PlantConfig, seed: int, progress: Progress | None
 ) -> tuple[_core.Model, Path]:
     """The identification run over the wire's current range (`identify.current_range`),
     logged (the fitted model is attached to its log)."""
-    path = out / experiments.log_name("identification", "none")
+    path = out / experiments.log_name(*IDENTIFICATION)
     cb = (lambda d, n: progress("identification", d, n)) if progress else None
     result = identify.identify_simulated(
         plant, seed, actuator=experiments.ACTUATOR, log_path=path, progress=cb
@@ -65,15 +88,17 @@ def run_demo(
     sensing: bool = True,
     progress: Progress | None = None,
 ) -> DemoResult:
-    """Runs the whole demo into `out_dir` (created; existing logs of the same names are
-    replaced) on `plant` (a preset name or a `PlantConfig`, e.g. from `load_plant`) and
-    returns where everything went. Parts run in spawned processes on a second core: a script
-    calling this needs the `if __name__ == "__main__"` guard."""
+    """Runs the whole demo into `out_dir` (created; the previous run's logs there are replaced,
+    no other file is touched: `wire_log_names`) on `plant` (a preset name or a `PlantConfig`,
+    e.g. from `load_plant`) and returns where everything went. Parts run in spawned processes
+    on a second core: a script calling this needs the `if __name__ == "__main__"` guard."""
     wire = PlantConfig.of(plant)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for old in out.glob("*--*.mcap"):
-        old.unlink()
+    # A log is created exclusively (never overwritten): a second run into the same folder
+    # removes the previous run's logs first, by name, and no other file of the folder.
+    for name in wire_log_names():
+        (out / name).unlink(missing_ok=True)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     sensing_metrics: dict[str, Any] = {}
@@ -117,22 +142,14 @@ def _wire(
     timings["identification"] = time.perf_counter() - t0
     logs = [id_log]
     runs: list[tuple[str, str, Path]] = []
-    for name in experiments.EXPERIMENTS:
-        ctrls = (
-            ["none"]
-            if name in experiments.OPEN_LOOP
-            else [*experiments.CONTROLLERS, experiments.ORACLE]
-        )
-        for ctrl in ctrls:
-            t1 = time.perf_counter()
-            path = out / experiments.log_name(name, ctrl)
-            cb = (lambda d, n, lab=f"{name} {ctrl}": progress(lab, d, n)) if progress else None
-            experiments.run(
-                name, ctrl, model, path, plant=wire, seed=seed, preset=preset, progress=cb
-            )
-            timings[f"{name}--{ctrl}"] = time.perf_counter() - t1
-            logs.append(path)
-            runs.append((name, ctrl, path))
+    for name, ctrl in wire_runs():
+        t1 = time.perf_counter()
+        path = out / experiments.log_name(name, ctrl)
+        cb = (lambda d, n, lab=f"{name} {ctrl}": progress(lab, d, n)) if progress else None
+        experiments.run(name, ctrl, model, path, plant=wire, seed=seed, preset=preset, progress=cb)
+        timings[f"{name}--{ctrl}"] = time.perf_counter() - t1
+        logs.append(path)
+        runs.append((name, ctrl, path))
     return logs, runs, id_log, model_path
 
 
