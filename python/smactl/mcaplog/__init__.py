@@ -4,6 +4,7 @@ with `jsonschema` schemas, readable by the `mcap` library and by Foxglove.
 - `schemas`: the topics and their JSON schemas; strict validation of a message or a log.
 - `encoding`: a message to and from JSON bytes (missing values left out).
 - `run`: a run's log file name, `run` metadata and embedded files.
+- `private`: log files created 0640 and log folders 0750, whatever the umask.
 - `sink`: one MCAP file being written (header, messages, chunk flushes, summary).
 - `writer`: `McapLogger`, the non-blocking logger: a bounded queue and the writer thread.
 - `reader`: `read_log`, a linear scan that reads a log cut short by a killed run.
@@ -14,7 +15,8 @@ fields that can be missing are the ones the schema does not require, and `read_l
 back as None. (Inside arrays a non-finite number is written as `null`.)
 
 Inside the package: `writer` imports `sink`; `sink`, `schemas` and `reader` import `encoding`
-(and `sink` also `run` and `schemas`); `encoding` and `run` import no sibling.
+(and `sink` also `run`, `schemas` and `private`); `run` imports `private`; `encoding` and
+`private` import no sibling.
 """
 
 from smactl.mcaplog.encoding import decode_message, encode_message

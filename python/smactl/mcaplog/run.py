@@ -10,6 +10,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from smactl.mcaplog.private import make_dirs
+
 
 def smactl_version() -> str:
     """The installed smactl version."""
@@ -33,9 +35,9 @@ def run_metadata(backend: str, experiment: str | None = None, **extra: Any) -> d
 
 def run_log_path(log_dir: str | os.PathLike[str], prefix: str = "smactl") -> Path:
     """A new, unused file name `PREFIX-YYYYmmddTHHMMSSZ.mcap` (with `-N` if taken) in
-    `log_dir` (created if missing)."""
+    `log_dir` (created if missing, mode 0750: `private.make_dirs`)."""
     d = Path(log_dir)
-    d.mkdir(parents=True, exist_ok=True)
+    make_dirs(d)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     path = d / f"{prefix}-{stamp}.mcap"
     n = 1

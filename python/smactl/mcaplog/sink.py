@@ -21,6 +21,7 @@ from typing import IO, Any, cast
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from smactl.mcaplog.encoding import encode_message
+from smactl.mcaplog.private import create_file, make_dirs
 from smactl.mcaplog.run import LogAttachment, smactl_version
 from smactl.mcaplog.schemas import schema_for
 
@@ -68,8 +69,8 @@ class McapSink:
     ) -> None:
         if isinstance(output, str | os.PathLike):
             self.path: Path | None = Path(output)
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._stream: IO[bytes] = open(self.path, "xb")  # closed by `close`
+            make_dirs(self.path.parent)
+            self._stream: IO[bytes] = create_file(self.path)  # closed by `close`
             self._own_stream = True
         else:
             self.path = None
