@@ -21,7 +21,7 @@ from smactl.loop.daemon import Daemon, check
 from test_daemon_e2e import make_config
 
 #: How many configs, and the seed that picks them.
-N_CONFIGS = 36
+N_CONFIGS = 48
 SEED = 17
 
 Place = Callable[[Path], Path]
@@ -69,6 +69,8 @@ BACKENDS: list[tuple[str, bool, str, Callable[[int], dict[str, object]]]] = [
     ("can_virtual", True, "can", lambda i: {"interface": "virtual", "channel": f"cc{i}"}),
     ("can_no_interface", False, "can", lambda i: {"interface": "nosuch", "channel": "x"}),
     ("can_no_channel", False, "can", lambda i: {"interface": "socketcan", "channel": "nosuch0"}),
+    ("can_no_dbc", False, "can", lambda i: {"interface": "virtual", "dbc": "nosuch.dbc"}),
+    ("replay_no_log", False, "replay", lambda i: {"log": "nosuch.mcap"}),
 ]
 
 

@@ -1,6 +1,7 @@
 """What `smactl run` will need from the system, checked by `smactl config check` without
 creating or driving anything: a log directory it can create or write in, a control socket path
-it can bind (length, directory), and for the `can` backend a bus that opens.
+it can bind (length, directory), a built-in backend that constructs, and for the `can` backend
+a bus that opens.
 
 Each check does what `run` will do in the smallest way that leaves nothing behind: a directory
 or file is created under a temporary name and removed at once (as root, permission bits say
@@ -19,6 +20,7 @@ from pathlib import Path
 from smactl.config.problems import Problem
 from smactl.config.schema import Config
 from smactl.daq.base import DaqError
+from smactl.daq.plugins import BUILTIN, PluginError, create_backend
 from smactl.loop.control.protocol import ControlError
 
 # transport's own check, imported rather than copied; `_check_dir` is private there (it also
@@ -36,9 +38,23 @@ def system_problems(config: Config) -> list[Problem]:
     assert daemon.log_dir is not None and daemon.socket is not None
     problems = [p for p in (log_dir_problem(daemon.log_dir),) if p is not None]
     problems += socket_problems(daemon.socket)
-    if config.daq.backend == "can":
-        problems += can_bus_problems(config)
+    if config.daq.backend in BUILTIN:
+        backend = builtin_backend_problems(config)
+        problems += backend
+        if config.daq.backend == "can" and not backend:
+            problems += can_bus_problems(config)
     return problems
+
+
+def builtin_backend_problems(config: Config) -> list[Problem]:
+    """`[daq]` of a built-in backend: it constructs as `run` will construct it (the can
+    backend reads its DBC, replay its log). smactl's own constructors touch no hardware; a
+    plugin's may, so a plugin is not constructed here."""
+    try:
+        create_backend(config.daq.backend, config.daq.options)
+    except PluginError as err:
+        return [Problem("daq", config.daq.backend, str(err))]
+    return []
 
 
 def log_dir_problem(log_dir: Path) -> Problem | None:
