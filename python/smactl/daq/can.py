@@ -157,7 +157,9 @@ class CanOptions(BaseModel):
     sensor_channels: dict[str, int] | None = Field(
         None, description="Sensor name -> channel 0..15; default: config order"
     )
-    timeout_s: float = Field(0.1, gt=0, description="A measurement older than this reads as nan")
+    timeout_s: float = Field(
+        0.1, gt=0, le=10.0, description="A measurement older than this reads as nan (<= 10 s)"
+    )
     heartbeat_s: float = Field(0.1, gt=0, le=1.0, description="Host heartbeat period")
     device_timeout_ms: int = Field(
         500,
@@ -167,14 +169,39 @@ class CanOptions(BaseModel):
     )
     send_timeout_s: float = Field(0.002, ge=0, le=0.1, description="Per-frame send timeout")
     max_send_errors: int = Field(
-        3, ge=1, description="Consecutive failed sends before the bus counts as failed"
+        3, ge=1, le=1000, description="Consecutive failed sends before the bus counts as failed"
     )
     max_frames_per_read: int = Field(
-        10_000, ge=1, description="Frames drained per read() at most (bounds a flooded bus)"
+        10_000,
+        ge=1,
+        le=1_000_000,
+        description="Frames drained per read() at most (bounds a flooded bus)",
     )
     max_bridge_samples: int = Field(
-        4096, ge=1, description="Bridge samples buffered per sensor between reads"
+        4096, ge=1, le=1_000_000, description="Bridge samples buffered per sensor between reads"
     )
+
+
+def open_bus(options: CanOptions) -> can.BusABC:
+    """The python-can bus `options` name (interface, channel, bitrate, further keywords);
+    `DaqError` when it cannot be opened. Opening sends nothing."""
+    kwargs = dict(options.bus_kwargs)
+    if options.bitrate is not None:
+        kwargs["bitrate"] = options.bitrate
+    try:
+        return can.Bus(interface=options.interface, channel=options.channel, **kwargs)
+    except Exception as err:  # python-can raises many types for a missing interface
+        raise DaqError(f"cannot open CAN bus {options.interface}:{options.channel}: {err}") from err
+
+
+def probe_bus(options: Mapping[str, Any]) -> None:
+    """Open the bus of the backend's `[daq.options]` and shut it down at once, sending nothing
+    (`smactl config check`): `DaqError` if `smactl run` could not open it."""
+    try:
+        parsed = CanOptions.model_validate(options)
+    except ValidationError as err:
+        raise DaqError(f"invalid can backend options: {err}") from err
+    open_bus(parsed).shutdown()
 
 
 @dataclass(slots=True)
@@ -245,17 +272,7 @@ class CanBackend:
         self._bridges = {
             n: deque(maxlen=self.options.max_bridge_samples) for n in self._sen_channel
         }
-        kwargs = dict(self.options.bus_kwargs)
-        if self.options.bitrate is not None:
-            kwargs["bitrate"] = self.options.bitrate
-        try:
-            self._bus = can.Bus(
-                interface=self.options.interface, channel=self.options.channel, **kwargs
-            )
-        except Exception as err:  # python-can raises many types for a missing interface
-            raise DaqError(
-                f"cannot open CAN bus {self.options.interface}:{self.options.channel}: {err}"
-            ) from err
+        self._bus = open_bus(self.options)
         self._closed = False
         self._t0 = time.time()
         self._send_all_zero(STATE_RUNNING)
