@@ -105,3 +105,33 @@ def periods(loop: ControlLoop, n: int) -> list[dict[str, Any]]:
         out.append(loop.period()["w"])
         loop.advance(TS)
     return out
+
+
+class Switchable:
+    """A daemon plugin (`broken_daq:Switchable`): the simulated wire in real time (a hardware
+    backend, so the daemon latches every fault), whose readings freeze while the file
+    `CONTROL_DIR/stale` exists: a test switches the fault on and off from outside."""
+
+    def __init__(self, control_dir: str, **sim: Any) -> None:
+        self.sim = SimBackend(realtime=True, **sim)
+        self.hardware = True
+        self.stale = Path(control_dir) / "stale"
+        self.last: Sample | None = None
+
+    def open(self, actuators: Sequence[str], sensors: Sequence[str] = ()) -> None:
+        self.sim.open(actuators, sensors)
+
+    def read(self) -> Sample:
+        if self.last is not None and self.stale.exists():
+            return self.last
+        self.last = self.sim.read()
+        return self.last
+
+    def command(self, currents: Mapping[str, float]) -> None:
+        self.sim.command(currents)
+
+    def advance(self, dt: float) -> None:
+        self.sim.advance(dt)
+
+    def close(self) -> None:
+        self.sim.close()

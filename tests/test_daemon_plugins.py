@@ -17,6 +17,7 @@ from daemon_helpers import DaemonProc, NotifyListener, make_config
 from daemon_logs import attachments, events, only_log, validate_all
 from smactl.daq.base import ActuatorSample, DaqError, Sample
 from smactl.mcaplog import read_log
+from smactl.runner import FAULT_CODES
 
 #: (start, end, actuator or "*", what) in backend seconds.
 SCRIPT: list[tuple[float, float, str, str]] = [
@@ -103,6 +104,9 @@ def test_faults_are_confined_to_their_actuator_and_say_why(tmp_path: Path, sockd
         backend="test_daemon_plugins:FaultyToy",
         options={"script": [list(x) for x in SCRIPT]},
         period_s=period,
+        # Each fault's own events and zero current, then its end: clearing themselves (a
+        # simulated backend may); latching is test_latch's and test_daemon_latch's.
+        self_clearing_faults=list(FAULT_CODES),
         actuators=[
             {"name": "good", "model": model_file, "mode": "pid", "setpoint": 0.03},
             # no model file: the built-in one; its own limits

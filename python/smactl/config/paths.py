@@ -40,3 +40,12 @@ def default_log_dir(env: Mapping[str, str] | None = None) -> Path:
     env = os.environ if env is None else env
     logs = env.get("LOGS_DIRECTORY", "").split(":")[0]
     return Path(logs) if logs else Path.cwd() / "smactl-logs"
+
+
+def default_state_dir(log_dir: Path, env: Mapping[str, str] | None = None) -> Path:
+    """Where the daemon keeps what must outlive it (its latched faults) when `[daemon] state_dir`
+    is not set: `$STATE_DIRECTORY` (systemd's `StateDirectory=smactl`, i.e. /var/lib/smactl) or
+    the log directory."""
+    env = os.environ if env is None else env
+    state = env.get("STATE_DIRECTORY", "").split(":")[0]
+    return Path(state) if state else log_dir

@@ -36,7 +36,7 @@ from pydantic import (
     model_validator,
 )
 
-from smactl.config.paths import default_log_dir, default_socket_path
+from smactl.config.paths import default_log_dir, default_socket_path, default_state_dir
 from smactl.config.problems import Problem
 
 #: Absolute ceiling of any configured current (A): no wire smactl targets needs more, and a typo
@@ -157,6 +157,19 @@ class DaemonConfig(_Section):
         description="Capacity (messages) of the logger's queue; when full, messages are dropped "
         "and counted, never waited for.",
     )
+    state_dir: PathValue | None = Field(
+        None,
+        description="Directory of what must outlive the process: the latched faults "
+        "(latches.json), so a crash or a watchdog kill after a fault does not bring a wire "
+        "back. Default: $STATE_DIRECTORY (systemd StateDirectory=), else the log directory.",
+    )
+    self_clearing_faults: list[String] = Field(
+        default_factory=list,
+        max_length=32,
+        description="Fault codes that clear themselves once their cause is gone, instead of "
+        "latching until `smactl clear`. Simulated backends only: a hardware backend refuses "
+        "to start with any.",
+    )
     on_log_error: Literal["safe", "continue"] | None = Field(
         None,
         description='What the loop does when the log stops (disk full, file removed): "safe" '
@@ -176,7 +189,7 @@ class DaemonConfig(_Section):
         f"(at most {MAX_EXPERIMENT_CHARS} characters).",
     )
 
-    @field_validator("socket", "log_dir")
+    @field_validator("socket", "log_dir", "state_dir")
     @classmethod
     def _absolute(cls, value: Path | None, info: ValidationInfo) -> Path | None:
         return None if value is None else _resolve(value, info)
@@ -187,6 +200,8 @@ class DaemonConfig(_Section):
             self.socket = default_socket_path(_env(info))
         if self.log_dir is None:
             self.log_dir = default_log_dir(_env(info))
+        if self.state_dir is None:
+            self.state_dir = default_state_dir(self.log_dir, _env(info))
         return self
 
 

@@ -15,9 +15,10 @@ sibling.
 """
 
 from smactl.runner.checks import PREVIEW_MAX, ActuatorSpec, ActuatorState
-from smactl.runner.loop import MODES, SLOW_IO_FRACTION, ControlLoop, LogFn
+from smactl.runner.loop import FAULT_CODES, MODES, SLOW_IO_FRACTION, ControlLoop, LogFn
 
 __all__ = [
+    "FAULT_CODES",
     "MODES",
     "PREVIEW_MAX",
     "SLOW_IO_FRACTION",

@@ -40,6 +40,22 @@ from smactl.runner.checks import (
 from smactl.runner.latch import Latch
 from smactl.runner.messages import CONTROL, STATE
 
+#: Every fault code the loop reports (the core's and its own).
+FAULT_CODES = (
+    "daq_error",
+    "sensor_missing",
+    "sensor_stale",
+    "sensor_clock_backwards",
+    "sensor_frozen",
+    "sensor_non_finite",
+    "sensor_out_of_range",
+    "sensor_invalid",
+    "over_temperature",
+    "solve_failed",
+    "invalid_command",
+    "log_failed",
+)
+
 #: A `read()` or `command()` longer than this fraction of the period is an event (`daq_slow`).
 SLOW_IO_FRACTION = 0.5
 

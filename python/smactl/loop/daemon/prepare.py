@@ -181,7 +181,8 @@ def config_attachment(config: Config) -> LogAttachment:
 def restart_needed(old: Config, new: Config) -> list[str]:
     """What a reload cannot change without a restart (empty: the new config can be applied)."""
     out = []
-    for key in ("period_s", "socket", "log_dir", "log_queue", "log_flush_s", "experiment"):
+    keys = ("period_s", "socket", "log_dir", "log_queue", "log_flush_s", "experiment")
+    for key in (*keys, "state_dir", "self_clearing_faults"):
         a, b = getattr(old.daemon, key), getattr(new.daemon, key)
         if a != b:
             out.append(f"daemon.{key} changed ({a} -> {b})")

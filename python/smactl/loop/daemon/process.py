@@ -37,6 +37,7 @@ from smactl.config.schema import Config
 from smactl.daq.base import DaqBackend, describe
 from smactl.daq.plugins import PluginError, create_backend
 from smactl.loop.control import ControlError, ControlServer, RequestRecord
+from smactl.loop.daemon import latches
 from smactl.loop.daemon.commands import Commands
 from smactl.loop.daemon.prepare import (
     PreparedActuator,
@@ -49,7 +50,8 @@ from smactl.loop.daemon.stats import LoopStats
 from smactl.loop.daemon.status import Health, status, status_line
 from smactl.loop.notify import Notifier
 from smactl.mcaplog import McapLogger, run_log_path, run_metadata
-from smactl.runner import ControlLoop
+from smactl.runner import FAULT_CODES, ControlLoop
+from smactl.runner.latch import Latch
 from smactl.sensing.channel import SensorChannel
 
 #: Seconds between status snapshots for `smactl status`.
@@ -109,6 +111,8 @@ class Daemon:
         #: What a stopped log does to the outputs (`[daemon] on_log_error`, resolved at start).
         self.on_log_error = "safe"
         self._log_failed = False
+        self.latch_path = Path()
+        self._latches_saved = 0
         self._wake_r: int | None = None
 
     # -- the outside's handles ---------------------------------------------------------------
@@ -197,6 +201,8 @@ class Daemon:
             backend = create_backend(config.daq.backend, config.daq.options)
         except PluginError as err:
             raise DaemonError(str(err)) from err
+        self_clearing = _self_clearing(config, backend.hardware)
+        restored = self._restored_latches(config)
         attachments = [config_attachment(config)] + [p.attachment() for p in prepared]
         attachments += [a for a in (s.attachment() for s in sensors) if a is not None]
         assert config.daemon.log_dir is not None
@@ -254,8 +260,11 @@ class Daemon:
             config.daemon.period_s,
             log=self.log.log,
             clock=time.monotonic,
+            latching=True,
+            self_clearing=self_clearing,
         )
         self.commands = Commands(self.loop, self.request_stop, self.request_reload)
+        self._restore(restored)
         for act in config.actuator:
             self.loop.set_open_loop(act.name, math.nan)  # open loop idles until told a current
             if act.setpoint is not None:
@@ -375,6 +384,7 @@ class Daemon:
                 return 0
             healthy = self.health.check(self, streak_limit)
             self._check_log()
+            self._save_latches()
             if not ready:
                 ready = True
                 self.notify.ready(self.status_line())
@@ -414,6 +424,43 @@ class Daemon:
                 "wall_time_s": time.time(),
             },
         )
+
+    def _restored_latches(self, config: Config) -> dict[str, Latch]:
+        """The latches kept from before (state file), before anything is driven."""
+        assert config.daemon.state_dir is not None
+        self.latch_path = latches.path_in(config.daemon.state_dir)
+        try:
+            config.daemon.state_dir.mkdir(parents=True, exist_ok=True, mode=0o750)
+            return latches.load(self.latch_path)
+        except (OSError, latches.LatchFileError) as err:
+            raise DaemonError(f"daemon.state_dir: {err}") from err
+
+    def _restore(self, restored: Mapping[str, Latch]) -> None:
+        """Holds each actuator whose fault was latched before the restart, from period one."""
+        assert self.loop
+        for name, la in restored.items():
+            if name in self.loop.index:
+                self.loop.latches[name] = la
+                self.loop.event(
+                    "error",
+                    "latch_restored",
+                    f"still latched from before: {la.code}: {la.detail}",
+                    name,
+                )
+        self._latches_saved = self.loop.latch_changes
+
+    def _save_latches(self) -> None:
+        """The latches to the state file when they changed (rare: a fault or a clear)."""
+        assert self.loop
+        if self.loop.latch_changes == self._latches_saved:
+            return
+        self._latches_saved = self.loop.latch_changes
+        try:
+            latches.save(self.latch_path, self.loop.latches)
+        except OSError as err:  # the loop still holds them; a restart would not
+            msg = f"cannot save the latched faults to {self.latch_path}: {err}"
+            self.say(f"error: {msg}")
+            self.loop.event("critical", "latch_save_failed", msg, None)
 
     def _check_log(self) -> None:
         """Once the log has stopped: say so where it can still be read (stderr, `STATUS=`;
@@ -460,6 +507,23 @@ class Daemon:
             topic = f"/sensor/{name}/force"
             for b in samples:
                 self.log.log(topic, channel.step(b, offset, t))
+
+
+def _self_clearing(config: Config, hardware: bool) -> frozenset[str]:
+    """`[daemon] self_clearing_faults`, checked: known codes, simulated backends only."""
+    codes = frozenset(config.daemon.self_clearing_faults)
+    unknown = sorted(codes - set(FAULT_CODES))
+    if unknown:
+        raise DaemonError(
+            f"daemon.self_clearing_faults: unknown fault code(s) {unknown} "
+            f"(known: {', '.join(FAULT_CODES)})"
+        )
+    if codes and hardware:
+        raise DaemonError(
+            f"daemon.self_clearing_faults = {sorted(codes)}: for simulated backends only; on "
+            "hardware every fault latches until `smactl clear`"
+        )
+    return codes
 
 
 def run(config_path: str | os.PathLike[str]) -> int:

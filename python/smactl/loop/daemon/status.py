@@ -13,6 +13,8 @@ import math
 import os
 from typing import TYPE_CHECKING, Any
 
+from smactl.runner.latch import Latch
+
 if TYPE_CHECKING:
     from smactl.loop.daemon.process import Daemon
 
@@ -76,8 +78,16 @@ def _actuators(d: Daemon) -> dict[str, Any]:
             "current_a": last.get("current_a", math.nan),
             "fault": st.fault,
             "fault_detail": st.fault_detail,
+            "latch": _latch(loop.latches.get(name), name),
         }
     return acts
+
+
+def _latch(latch: Latch | None, name: str) -> dict[str, Any] | None:
+    """A latched fault as `status` shows it: what, when, and how to clear it."""
+    if latch is None:
+        return None
+    return {**latch.to_dict(), "clear": f"smactl clear {name} --reason TEXT"}
 
 
 def status(d: Daemon, healthy: bool) -> dict[str, Any]:

@@ -1,0 +1,106 @@
+"""Latched faults in the daemon (issue 17, must 2 / hole 14), end to end: a real daemon process on
+a hardware-like backend (`broken_daq:Switchable`, the simulated wire in real time whose readings
+freeze on request), the real CLI and socket. A fault stays latched when its cause goes, survives
+a `kill -9`, is cleared only by `smactl clear` (refused while the cause is there; logged with
+the peer's uid and the reason), and self-clearing faults are refused on hardware."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from daemon_helpers import DaemonProc, make_config, sim_actuator
+from smactl.mcaplog import read_log
+
+PERIOD = 0.02
+
+
+def _config(tmp_path: Path, sock: Path, model_file: Path, **daemon: Any) -> Path:
+    ctl = tmp_path / "ctl"
+    ctl.mkdir(exist_ok=True)
+    return make_config(
+        tmp_path / "c.toml",
+        socket_path=sock,
+        log_dir=tmp_path / "logs",
+        backend="broken_daq:Switchable",
+        options={"control_dir": str(ctl), "default": {"preset": "flexinol_90c_thin"}},
+        actuators=[sim_actuator(model_file, mode="pid", setpoint=0.03)],
+        period_s=PERIOD,
+        state_dir=tmp_path / "state",
+        **daemon,
+    )
+
+
+def _wait(d: DaemonProc, ok: Any, timeout: float = 30.0) -> dict[str, Any]:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        st = d.status()
+        if st is not None and ok(st["actuators"]["wire1"]):
+            return st
+        time.sleep(0.05)
+    raise AssertionError(f"not reached: {d.status()}")
+
+
+def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
+    tmp_path: Path, sockdir: Path, model_file: Path
+) -> None:
+    sock = sockdir / "l.sock"
+    cfg = _config(tmp_path, sock, model_file)
+    stale = tmp_path / "ctl" / "stale"
+    d = DaemonProc(cfg, sock)
+    try:
+        d.wait_ready()
+        _wait(d, lambda a: a["command_a"] > 0.0)
+        stale.touch()
+        _wait(d, lambda a: a["fault"] == "sensor_stale")
+        refused = d.cli("clear", "wire1", "--reason", "too soon")
+        assert refused.returncode == 1 and "cause is still present" in refused.stderr
+        stale.unlink()
+        st = d.wait_until(d.status()["t"] + 0.5)
+        act = st["actuators"]["wire1"]
+        assert act["fault"] == "sensor_stale" and act["command_a"] == 0.0  # latched
+        assert act["latch"]["code"] == "sensor_stale" and "smactl clear" in act["latch"]["clear"]
+        saved = json.loads((tmp_path / "state" / "latches.json").read_text())
+        assert saved["latches"]["wire1"]["code"] == "sensor_stale"
+        d.proc.send_signal(signal.SIGKILL)  # a crash: the latch must not be forgotten
+        d.proc.communicate()
+    finally:
+        d.kill()
+    d = DaemonProc(cfg, sock)
+    try:
+        d.wait_ready()
+        st = d.wait_until(d.status()["t"] + 0.3)
+        act = st["actuators"]["wire1"]
+        assert act["fault"] == "sensor_stale" and act["command_a"] == 0.0  # still held
+        ok = d.cli("clear", "wire1", "--reason", "wire checked, sensor reseated")
+        assert ok.returncode == 0, ok.stderr
+        act = _wait(d, lambda a: a["fault"] == "none")["actuators"]["wire1"]
+        assert act["latch"] is None and act["idle"] and act["command_a"] == 0.0
+        assert d.cli("set", "0.03").returncode == 0
+        _wait(d, lambda a: a["command_a"] > 0.0)
+        assert d.stop() == 0
+    finally:
+        d.kill()
+    first, second = sorted((tmp_path / "logs").glob("*.mcap"))
+    events = read_log(second).topic("/events")
+    assert any(e["code"] == "latch_restored" for e in events)
+    (cleared,) = [e for e in events if e["code"] == "fault_latch_cleared"]
+    assert "wire checked, sensor reseated" in cleared["message"]
+    assert cleared["uid"] == os.getuid()
+    refusal = [c for c in read_log(first).topic("/commands") if c["cmd"] == "clear"]
+    assert refusal and not refusal[0]["accepted"] and "still present" in refusal[0]["reason"]
+
+
+def test_self_clearing_faults_are_refused_on_hardware(
+    tmp_path: Path, sockdir: Path, model_file: Path
+) -> None:
+    sock = sockdir / "h.sock"
+    cfg = _config(tmp_path, sock, model_file, self_clearing_faults=["sensor_stale"])
+    d = DaemonProc(cfg, sock)
+    code = d.wait(timeout=60)
+    assert code == 1
+    assert "self_clearing_faults" in d.stderr and "simulated backends only" in d.stderr
