@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from daemon_helpers import make_config
 from smactl.config.problems import ConfigError
 from smactl.loop.daemon import Daemon, check
-from test_daemon_e2e import make_config
 
 #: How many configs, and the seed that picks them.
 N_CONFIGS = 48

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
+from daemon_helpers import DaemonProc, make_config
+from daemon_logs import only_log
 from smactl.mcaplog import McapLogger, read_log, run_log_path
-from test_daemon_e2e import DaemonProc, make_config, only_log
 
 
 def _mode(path: Path) -> int:
