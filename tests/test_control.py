@@ -418,3 +418,84 @@ def test_set_accepted_exactly_when_valid(shared_server, strain, actuator):
         assert len(cmds) == 1 and cmds[0].strain == strain
     else:
         assert cmds == []
+
+
+# -- issue 17: a request line must never end the socket thread ---------------------------------
+
+KILLER_LINES = [
+    (b"[" * 2000, "nested deeper than 16 levels"),  # RecursionError in json.loads
+    (b'{"cmd": "status", "id": ' + b"9" * 5000 + b"}", "integer of more than 100 digits"),
+    (b'{"cmd": "set", "x": ' + b"[" * 17 + b"]" * 17 + b"}", "nested deeper than 16 levels"),
+    (b'{"cmd": "stop", "cmd": "set"}', "duplicate key 'cmd'"),
+]
+
+
+@pytest.mark.parametrize(
+    ("line", "reason"), KILLER_LINES, ids=["brackets", "digits", "nesting", "duplicate"]
+)
+def test_a_hostile_line_is_refused_and_the_server_lives(server, line, reason):
+    s = raw(server.path)
+    s.sendall(line + b"\n")
+    got = readline(s)
+    assert got["ok"] is False and reason in got["reason"], got
+    s.close()
+    assert server.records[-1].request == line[:4096].decode() and not server.records[-1].accepted
+    with ControlClient(server.path, timeout=2) as c:  # the same server still answers
+        assert c.status()["server"]["refused"] == 1
+        assert c.stop() == {"queued": "stop"}
+    assert [type(x) for x in server.drain()] == [StopCommand]
+
+
+class _Unserialisable(dict):
+    def items(self):
+        raise RuntimeError("a snapshot that breaks json.dumps")
+
+
+def test_an_internal_error_is_answered_counted_and_logged(server):
+    server.publish_status(_Unserialisable(state="running"))
+    with ControlClient(server.path, timeout=2) as c:
+        reply = c.call({"cmd": "status", "id": 5})
+        assert reply == {"id": 5, "ok": False, "reason": "internal error: RuntimeError"}
+        server.publish_status({"state": "running"})
+        assert c.status()["server"]["internal_errors"] == 1
+        assert c.stop() == {"queued": "stop"}
+    rec = server.records[0]
+    assert (rec.accepted, rec.reason, rec.id, rec.cmd) == (
+        False,
+        "internal error: RuntimeError",
+        5,
+        "status",
+    )
+
+
+def test_a_failing_client_event_drops_that_client_only(sockdir):
+    from smactl.loop.control.protocol import reply
+    from smactl.loop.control.transport import Connections, bind
+
+    def handle(line, *_):
+        if line == b"boom":
+            raise RuntimeError("a bug below the server's catch-all")
+        return reply(None, True, result={"echo": line.decode()})
+
+    listener, _ = bind(sockdir / "t.sock", 0o600)
+    counts: dict[str, int] = {}
+    conns = Connections(listener, handle, lambda head: b"", counts)
+    stop = threading.Event()
+    thread = threading.Thread(target=conns.serve, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        bad, good = raw(sockdir / "t.sock"), raw(sockdir / "t.sock")
+        bad.sendall(b"boom\n")
+        assert bad.recv(100) == b""  # that client is dropped
+        good.sendall(b"hello\n")
+        assert readline(good)["result"] == {"echo": "hello"}  # the others are still served
+        assert counts["transport_errors"] == 1 and thread.is_alive()
+        bad.close()
+        good.close()
+    finally:
+        stop.set()
+        conns.wake()
+        thread.join(5)
+        conns.drop_all()
+        listener.close()
+        conns.close()

@@ -20,6 +20,10 @@ MAX_CLIENTS = 16
 MAX_PENDING_REPLY_BYTES = 1 << 20
 #: The request log keeps this much of each request line.
 MAX_LOGGED_REQUEST = 4096
+#: Deepest nesting of arrays and objects in a request (a `file` trajectory's samples need 3).
+MAX_NESTING = 16
+#: Longest integer in a request, in digits (Python refuses to parse more than 4300).
+MAX_INT_DIGITS = 100
 #: Every `cmd` the server knows.
 COMMANDS = ("set", "traj", "mode", "status", "stop", "reload")
 
@@ -45,15 +49,57 @@ class RefusalError(Exception):
         self.reason = reason
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """An object's pairs -> a dict; a key given twice is refused (else the last one would win
+    silently, and a reviewer of the log would read the other)."""
+    obj: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in obj:
+            raise RefusalError(f"request has a duplicate key {key!r}")
+        obj[key] = value
+    return obj
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise RefusalError(f"request has an integer of more than {MAX_INT_DIGITS} digits")
+    return int(text)
+
+
+def _nesting(obj: Any) -> int:
+    """The depth of `obj`'s arrays and objects (iterative: the point is a bounded stack)."""
+    deepest, todo = 0, [(obj, 1)]
+    while todo:
+        item, depth = todo.pop()
+        if isinstance(item, dict):
+            item = list(item.values())
+        if isinstance(item, list):
+            deepest = max(deepest, depth)
+            todo.extend((child, depth + 1) for child in item)
+    return deepest
+
+
+def _parse(text: str) -> Any:
+    """JSON text -> a value; `RefusalError` for what `json.loads` would parse unsafely or not
+    at all: a duplicate key, a huge integer, nesting too deep for the parser's recursion."""
+    try:
+        obj = json.loads(text, object_pairs_hook=_unique_keys, parse_int=_bounded_int)
+    except json.JSONDecodeError as err:
+        raise RefusalError(f"request is not valid JSON: {err.msg} at column {err.colno}") from err
+    except RecursionError as err:
+        raise RefusalError(f"request nested deeper than {MAX_NESTING} levels") from err
+    if _nesting(obj) > MAX_NESTING:
+        raise RefusalError(f"request nested deeper than {MAX_NESTING} levels")
+    return obj
+
+
 def decode_request(line: bytes) -> tuple[dict[str, Any], int | str | None, str | None]:
     """One request line -> (the object, its id, its cmd if a string); `RefusalError` says why a line
     is not a request. The id and cmd come back so that a later refusal can carry them."""
     try:
-        obj = json.loads(line.decode("utf-8"))
+        obj = _parse(line.decode("utf-8"))
     except UnicodeDecodeError as err:
         raise RefusalError("request is not UTF-8") from err
-    except json.JSONDecodeError as err:
-        raise RefusalError(f"request is not valid JSON: {err.msg} at column {err.colno}") from err
     if not isinstance(obj, dict):
         raise RefusalError("request must be a JSON object")
     raw_id = obj.get("id")

@@ -14,6 +14,7 @@ import os
 import threading
 from collections import deque
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,9 @@ from smactl.loop.control.protocol import (
 )
 from smactl.loop.control.requests import RequestValidator
 from smactl.loop.control.transport import Connections, bind, unlink_if_ours
+
+#: The server's counters (`status`'s `server`); `transport` adds its own.
+_COUNTERS = ("requests", "accepted", "refused", "oversize", "callback_errors", "internal_errors")
 
 
 class ControlServer:
@@ -60,9 +64,7 @@ class ControlServer:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._inode: tuple[int, int] | None = None
-        self.counts = dict.fromkeys(
-            ("connections", "requests", "accepted", "refused", "oversize", "callback_errors"), 0
-        )
+        self.counts = dict.fromkeys(_COUNTERS, 0)
 
     # -- the loop's side -------------------------------------------------------------------
 
@@ -144,24 +146,35 @@ class ControlServer:
         return reply(None, False, reason=reason)
 
     def _handle(self, line: bytes) -> bytes:
-        """One request line -> one reply line; report it."""
+        """One request line -> one reply line; report it. Never raises: an unforeseen error in
+        one request is answered as an internal error, so the thread that serves `stop` lives."""
         self.counts["requests"] += 1
-        text = request_text(line)
-        rid: int | str | None = None
-        cmd: str | None = None
+        record = RequestRecord(request_text(line), False, None)
         try:
             obj, rid, cmd = decode_request(line)
-            result = self._result(obj, cmd)
+            record = replace(record, id=rid, cmd=cmd)
+            out, record = self._answer(obj, record)
         except RefusalError as refused:
-            self.counts["refused"] += 1
-            self._record(RequestRecord(text, False, refused.reason, rid, cmd))
-            return reply(rid, False, reason=refused.reason)
+            out, record = self._refusal(record, refused.reason)
+        except Exception as err:  # a bug here must not end the socket thread
+            self.counts["internal_errors"] += 1
+            out, record = self._refusal(record, f"internal error: {type(err).__name__}")
+        self._record(record)
+        return out
+
+    def _refusal(self, record: RequestRecord, reason: str) -> tuple[bytes, RequestRecord]:
+        self.counts["refused"] += 1
+        return reply(record.id, False, reason=reason), replace(record, reason=reason)
+
+    def _answer(self, obj: Mapping[str, Any], record: RequestRecord) -> tuple[bytes, RequestRecord]:
+        """The accepted request's reply and record (`RefusalError` if refused)."""
+        result = self._result(obj, record.cmd)
         self.counts["accepted"] += 1
-        self._record(RequestRecord(text, True, None, rid, cmd))
+        record = replace(record, accepted=True)
         try:
-            return reply(rid, True, result=result)
+            return reply(record.id, True, result=result), record
         except (TypeError, ValueError) as err:  # a status snapshot that is not JSON
-            return reply(rid, False, reason=f"status is not serialisable: {err}")
+            return reply(record.id, False, reason=f"status is not serialisable: {err}"), record
 
     def _result(self, obj: Mapping[str, Any], cmd: str | None) -> dict[str, Any]:
         """The accepted request's result: the status, or the command queued for the loop."""

@@ -122,6 +122,8 @@ class Connections:
         self._handle = handle
         self._oversize_reply = oversize
         self._counts = counts
+        for key in ("connections", "transport_errors"):
+            counts.setdefault(key, 0)
         self._sel = selectors.DefaultSelector()
         self._clients: dict[int, _Client] = {}
         self._wake_r, self._wake_w = socket.socketpair()
@@ -137,19 +139,28 @@ class Connections:
         """The server thread's loop, until `stop` is set (and `wake` called)."""
         while not stop.is_set():
             for key, events in self._sel.select(timeout=1.0):
-                if key.data == "listen":
-                    self._accept()
-                elif key.data == "wake":
-                    with contextlib.suppress(OSError):
-                        self._wake_r.recv(64)
-                else:
+                try:
+                    self._event(key, events)
+                except Exception:  # one client's failure must not end the thread serving `stop`
+                    self._counts["transport_errors"] += 1
                     client = self._clients.get(key.fd)
-                    if client is None:
-                        continue
-                    if events & selectors.EVENT_READ:
-                        self._read(client)
-                    if events & selectors.EVENT_WRITE and client.sock.fileno() != -1:
-                        self._write(client)
+                    if client is not None and client.sock is key.fileobj:
+                        self._drop(client)
+
+    def _event(self, key: selectors.SelectorKey, events: int) -> None:
+        if key.data == "listen":
+            self._accept()
+        elif key.data == "wake":
+            with contextlib.suppress(OSError):
+                self._wake_r.recv(64)
+        else:
+            client = self._clients.get(key.fd)
+            if client is None:
+                return
+            if events & selectors.EVENT_READ:
+                self._read(client)
+            if events & selectors.EVENT_WRITE and client.sock.fileno() != -1:
+                self._write(client)
 
     def wake(self) -> None:
         """End the selector's wait at once (for a stop)."""
