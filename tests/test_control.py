@@ -499,3 +499,15 @@ def test_a_failing_client_event_drops_that_client_only(sockdir):
         conns.drop_all()
         listener.close()
         conns.close()
+
+
+def test_traj_file_from_a_device_or_a_fifo_is_refused_at_once(server, sockdir):
+    fifo = sockdir / "fifo.csv"
+    os.mkfifo(fifo)
+    with ControlClient(server.path, timeout=2) as c:
+        for path in ("/dev/zero", str(fifo)):
+            start = time.monotonic()
+            with pytest.raises(RefusedError, match=r"cannot read .* as a trajectory file"):
+                c.traj("file", actuator="left", path=path)
+            assert time.monotonic() - start < 1.0
+        assert c.stop() == {"queued": "stop"}  # the socket thread was never held

@@ -2,6 +2,8 @@
 
 import itertools
 import math
+import os
+import time
 
 import numpy as np
 import pytest
@@ -9,6 +11,8 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from smactl.loop.trajectory import (
+    MAX_FILE_BYTES,
+    MIN_DWELL_S,
     Ramp,
     Sine,
     Step,
@@ -188,3 +192,52 @@ def test_requests(tmp_path):
         with pytest.raises(TrajectoryError) as info:
             parse_trajectory(spec)
         assert message in str(info.value), (spec, str(info.value))
+
+
+# -- issue 17: a `file` trajectory read by the daemon ---------------------------------------------
+
+UNIFORM = "as a trajectory file (a readable regular file of at most"
+
+
+def _refusal(path):
+    with pytest.raises(TrajectoryError) as info:
+        parse_trajectory({"kind": "file", "path": str(path)})
+    return str(info.value)
+
+
+def test_file_reads_are_bounded_and_never_block(tmp_path):
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)  # nobody writes: a blocking open or read would hang for ever
+    big = tmp_path / "big.csv"
+    big.write_bytes(b"0,0.01\n" * (MAX_FILE_BYTES // 7 + 1))
+    for path in ("/dev/zero", fifo, big, tmp_path):
+        start = time.monotonic()
+        reason = _refusal(path)
+        assert time.monotonic() - start < 1.0
+        assert reason == f"path: cannot read {path} {UNIFORM} {MAX_FILE_BYTES} bytes, UTF-8 CSV)"
+
+
+def test_file_refusals_tell_nothing_about_the_file(tmp_path):
+    secret = tmp_path / "secret.csv"
+    secret.write_text("0,password_hunter2\n")
+    secret.chmod(0o600)
+    link = tmp_path / "link.csv"
+    link.symlink_to("/dev/zero")
+    assert "hunter2" not in _refusal(secret) and _refusal(secret) == "line 1: not a number"
+    reasons = {_refusal(p).replace(str(p), "P") for p in (tmp_path / "nope.csv", link, tmp_path)}
+    assert len(reasons) == 1, reasons  # missing, a device, a directory: one message
+    bad_utf8 = tmp_path / "latin1.csv"
+    bad_utf8.write_bytes(b"0,0.01\n1,\xe9\n")
+    assert UNIFORM in _refusal(bad_utf8)
+    order = tmp_path / "order.csv"
+    order.write_text("0,0.01\n5,0.02\n3,0.0123456\n")
+    assert "0.0123456" not in _refusal(order) and "row 2" in _refusal(order)
+
+
+def test_step_dwell_is_bounded():
+    with pytest.raises(TrajectoryError, match=r"dwell_s = 1e-300: must be a number of at least"):
+        parse_trajectory({"kind": "step", "levels": [0.01, 0.02], "dwell_s": 1e-300})
+    s = Step((0.01, 0.02, 0.03), MIN_DWELL_S, repeat=False)
+    assert s.values(np.array([1e300, 0.0, 1.5e-3])).tolist() == [0.03, 0.01, 0.02]
+    r = Step((0.01, 0.02), MIN_DWELL_S, repeat=True)
+    assert set(r.values(np.array([1e300, 1e20]))) <= {0.01, 0.02}

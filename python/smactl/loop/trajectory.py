@@ -20,10 +20,12 @@ Request form (the `traj` request of the control socket, docs/protocol.md):
 from __future__ import annotations
 
 import math
+import os
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, cast
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import (
@@ -40,6 +42,9 @@ from pydantic import (
 MAX_SAMPLES = 100_000
 MAX_FILE_BYTES = 4 << 20
 MAX_LEVELS = 10_000
+#: Shortest step dwell (s): far below any control period, and `tau / dwell_s` stays a sane
+#: number of steps (1e-300 made it overflow an int64).
+MIN_DWELL_S = 1e-3
 
 
 class TrajectoryError(ValueError):
@@ -69,8 +74,10 @@ class Step:
             raise TrajectoryError("levels: at least one level is needed")
         if not all(math.isfinite(x) for x in self.levels):
             raise TrajectoryError("levels: must be finite numbers")
-        if not (math.isfinite(self.dwell_s) and self.dwell_s > 0):
-            raise TrajectoryError(f"dwell_s = {self.dwell_s!r}: must be a positive number")
+        if not (math.isfinite(self.dwell_s) and self.dwell_s >= MIN_DWELL_S):
+            raise TrajectoryError(
+                f"dwell_s = {self.dwell_s!r}: must be a number of at least {MIN_DWELL_S} s"
+            )
 
     @property
     def duration_s(self) -> float:
@@ -92,9 +99,11 @@ class Step:
         n = len(self.levels)
         with np.errstate(invalid="ignore"):
             k = np.floor(t / self.dwell_s)
-        k = np.where(np.isfinite(k), k, 0 if self.repeat else n - 1).astype(np.int64)
+        k = np.where(np.isfinite(k), k, 0 if self.repeat else n - 1)
+        # Wrapped or clipped while still floats: the cast then always fits an int64.
         k = np.mod(k, n) if self.repeat else np.minimum(k, n - 1)
-        return cast(np.ndarray, np.asarray(self.levels, dtype=float)[k])
+        out: np.ndarray = np.asarray(self.levels, dtype=float)[k.astype(np.int64)]
+        return out
 
     def bounds(self) -> tuple[float, float]:
         """(lowest, highest) value."""
@@ -196,14 +205,13 @@ class Table:
             raise TrajectoryError(f"samples: at most {MAX_SAMPLES}, got {len(self.times)}")
         if not all(math.isfinite(x) for x in (*self.times, *self.points)):
             raise TrajectoryError("samples: every t and value must be a finite number")
+        # The messages give the row, not the values: the table may come from a file the
+        # client could not read itself (see `read_csv_file`).
         if self.times[0] < 0:
-            raise TrajectoryError(f"samples: times start at 0 or later, got {self.times[0]}")
+            raise TrajectoryError("samples: times start at 0 or later (row 0 is negative)")
         for i in range(1, len(self.times)):
             if not self.times[i] > self.times[i - 1]:
-                raise TrajectoryError(
-                    f"samples: times must increase strictly (row {i}: {self.times[i]} after "
-                    f"{self.times[i - 1]})"
-                )
+                raise TrajectoryError(f"samples: times must increase strictly (row {i})")
 
     @property
     def duration_s(self) -> float:
@@ -256,7 +264,10 @@ class Table:
             except ValueError as err:
                 if not times and _is_header(cells):
                     continue  # a header line before the data
-                raise TrajectoryError(f"line {lineno}: {err}") from err
+                # Not float()'s message: it quotes the cell, and the daemon may read files its
+                # client cannot (a refusal must not leak them).
+                why = str(err) if len(cells) != 2 else "not a number"
+                raise TrajectoryError(f"line {lineno}: {why}") from None
             times.append(t)
             points.append(v)
             if len(times) > MAX_SAMPLES:
@@ -380,12 +391,36 @@ def parse_trajectory(spec: Mapping[str, Any]) -> Trajectory:
     if s.samples is not None:
         return Table(tuple(t for t, _ in s.samples), tuple(v for _, v in s.samples))
     assert s.path is not None
-    path = Path(s.path)
     try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise TrajectoryError(f"path: {path} is {size} bytes, at most {MAX_FILE_BYTES}")
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise TrajectoryError(f"path: cannot read {path}: {err}") from err
+        text = read_csv_file(s.path)
+    except (OSError, UnicodeDecodeError, TrajectoryError):
+        # One message whatever went wrong: the daemon reads on behalf of a client that may not
+        # be allowed to know whether the path exists, is readable, or what it is.
+        raise TrajectoryError(
+            f"path: cannot read {s.path} as a trajectory file (a readable regular file of at "
+            f"most {MAX_FILE_BYTES} bytes, UTF-8 CSV)"
+        ) from None
     return Table.from_csv(text)
+
+
+def read_csv_file(path: str | os.PathLike[str]) -> str:
+    """The text of the regular file at `path` (UTF-8, at most MAX_FILE_BYTES). `OSError`,
+    `UnicodeDecodeError` or `TrajectoryError` (not a regular file, too large) say why not.
+
+    Never blocks and never reads without bound: the path is checked before it is opened (so a
+    device is not even opened), opened non-blocking (a FIFO swapped in meanwhile cannot hang
+    the reader), checked again on the opened file (`fstat`), and read up to one byte past the
+    limit (a size from `stat` can lie: `/dev/zero`, a growing file)."""
+    _regular(os.stat(path))
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    with os.fdopen(fd, "rb") as f:
+        _regular(os.fstat(fd))
+        data = f.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise TrajectoryError(f"larger than {MAX_FILE_BYTES} bytes")
+    return data.decode("utf-8")
+
+
+def _regular(st: os.stat_result) -> None:
+    if not stat.S_ISREG(st.st_mode):
+        raise TrajectoryError("not a regular file")

@@ -17,7 +17,7 @@ from smactl.config.paths import default_socket_path
 from smactl.config.problems import ConfigError
 from smactl.config.schema import MODES
 from smactl.loop.control import MAX_REQUEST_BYTES, ControlClient, ControlError, RefusedError
-from smactl.loop.trajectory import Table, TrajectoryError
+from smactl.loop.trajectory import Table, TrajectoryError, read_csv_file
 
 _EPILOG_UNITS = "Strain is a fraction (0.02 = 2 %; '2%%' is accepted too); currents in amperes."
 
@@ -154,7 +154,7 @@ def _traj(args: argparse.Namespace) -> int:
     else:
         path = Path(args.path).expanduser().resolve()
         try:
-            table = Table.from_csv(path.read_text(encoding="utf-8"))
+            table = Table.from_csv(read_csv_file(path))
         except (OSError, UnicodeDecodeError) as err:
             fail(f"cannot read {path}: {err}")
         except TrajectoryError as err:
