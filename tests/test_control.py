@@ -511,3 +511,30 @@ def test_traj_file_from_a_device_or_a_fifo_is_refused_at_once(server, sockdir):
                 c.traj("file", actuator="left", path=path)
             assert time.monotonic() - start < 1.0
         assert c.stop() == {"queued": "stop"}  # the socket thread was never held
+
+
+def test_socket_directory_must_be_ours_and_private():
+    from smactl.loop.control.transport import dir_refusal
+
+    d = stat.S_IFDIR
+    me, other, root = 1000, 1001, 0
+    assert dir_refusal(d | 0o750, me, me) is None
+    assert dir_refusal(d | 0o755, root, me) is None  # /run
+    assert dir_refusal(d | 0o700, root, root) is None
+    assert "belongs to uid 1001" in dir_refusal(d | 0o700, other, me)  # a pre-made /tmp/smactl-UID
+    assert "belongs to uid 1001" in dir_refusal(d | 0o700, other, root)
+    assert dir_refusal(d | 0o770, me, me) == "is group-writable"
+    assert dir_refusal(d | 0o757, me, me) == "is world-writable"
+    assert dir_refusal(d | stat.S_ISVTX | 0o777, root, me) == "is world-writable"  # /tmp itself
+    assert dir_refusal(stat.S_IFREG | 0o600, me, me) == "is not a directory"
+
+
+def test_group_writable_or_unreachable_directory_refused(sockdir):
+    shared = sockdir / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o770)
+    with pytest.raises(ControlError, match="group-writable: refusing"):
+        ControlServer(config(), shared / "s.sock").start()
+    (sockdir / "file").write_text("")
+    with pytest.raises(ControlError, match="cannot create or reach the socket's directory"):
+        ControlServer(config(), sockdir / "file" / "sub" / "s.sock").start()

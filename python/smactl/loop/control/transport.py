@@ -32,17 +32,38 @@ from smactl.loop.control.protocol import (
 # -- the socket file ----------------------------------------------------------------------------
 
 
+def dir_refusal(mode: int, owner: int, euid: int) -> str | None:
+    """Why a directory (its `st_mode` and `st_uid`) may not hold the control socket of a daemon
+    running as `euid`; None if it may.
+
+    Whoever owns the directory, or may write to it, can replace the socket with their own and
+    pose as the daemon to every operator (answer `status`, swallow `stop`). So it must belong to
+    the daemon's user or to root, and be writable by its owner only: no exception for a sticky
+    directory such as /tmp (the default path is a private `/tmp/smactl-UID` for that reason)."""
+    if not stat.S_ISDIR(mode):
+        return "is not a directory"
+    if owner not in (euid, 0):
+        return f"belongs to uid {owner}, not to this daemon's user ({euid}) or root"
+    if mode & stat.S_IWOTH:
+        return "is world-writable"
+    if mode & stat.S_IWGRP:
+        return "is group-writable"
+    return None
+
+
 def _check_dir(d: Path) -> None:
-    """Create the socket's directory (0750), or check an existing one: a world-writable
-    directory would let anyone replace the socket, so it is refused."""
-    if not d.exists():
-        d.mkdir(parents=True, mode=0o750)
-        return
-    st = d.stat()
-    if not stat.S_ISDIR(st.st_mode):
-        raise ControlError(f"{d} is not a directory")
-    if st.st_mode & stat.S_IWOTH:
-        raise ControlError(f"{d} is world-writable: refusing to put the control socket there")
+    """Create the socket's directory (0750), or check an existing one (`dir_refusal`)."""
+    try:
+        try:
+            d.mkdir(parents=True, mode=0o750)
+        except FileExistsError:
+            pass  # checked below, like any existing one (someone may have made it just now)
+        st = d.stat()
+    except OSError as err:  # e.g. under /sys, or a parent we may not search
+        raise ControlError(f"cannot create or reach the socket's directory {d}: {err}") from err
+    why = dir_refusal(st.st_mode, st.st_uid, os.geteuid())
+    if why is not None:
+        raise ControlError(f"{d} {why}: refusing to put the control socket there")
 
 
 def _refuse_live(path: Path) -> None:
