@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import socket
 import stat
@@ -14,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from abuse import Abusers
 from smactl.config.load import validate_config
 from smactl.loop.control import (
     MAX_CLIENTS,
@@ -327,10 +329,15 @@ def test_stale_socket_is_replaced_live_one_is_not(sockdir):
         ControlServer(config(), path).start()
 
 
+def mkdir_mode(parent: Path, name: str, mode: int) -> Path:
+    d = parent / name
+    d.mkdir()
+    os.chmod(d, mode)  # whatever the umask
+    return d
+
+
 def test_unsafe_directory_and_long_path_refused(sockdir):
-    open_dir = sockdir / "open"
-    open_dir.mkdir()
-    os.chmod(open_dir, 0o777)
+    open_dir = mkdir_mode(sockdir, "open", 0o777)
     with pytest.raises(ControlError, match="world-writable"):
         ControlServer(config(), open_dir / "s.sock").start()
     with pytest.raises(ControlError, match="too long"):
@@ -530,11 +537,85 @@ def test_socket_directory_must_be_ours_and_private():
 
 
 def test_group_writable_or_unreachable_directory_refused(sockdir):
-    shared = sockdir / "shared"
-    shared.mkdir()
-    os.chmod(shared, 0o770)
+    shared = mkdir_mode(sockdir, "shared", 0o770)
     with pytest.raises(ControlError, match="group-writable: refusing"):
         ControlServer(config(), shared / "s.sock").start()
     (sockdir / "file").write_text("")
     with pytest.raises(ControlError, match="cannot create or reach the socket's directory"):
         ControlServer(config(), sockdir / "file" / "sub" / "s.sock").start()
+
+
+# -- issue 17: operators always get in ---------------------------------------------------------
+
+
+def test_idle_and_partial_line_clients_are_closed(sockdir):
+    srv = ControlServer(config(), sockdir / "s.sock", idle_s=0.3).start()
+    try:
+        idle, partial = raw(srv.path), raw(srv.path)
+        partial.sendall(b'{"cmd": "status", "id": 1')  # never finished
+        with ControlClient(srv.path) as busy:
+            for _ in range(8):  # a client that keeps asking is never idle
+                busy.status()
+                time.sleep(0.1)
+            for s in (idle, partial):
+                notice = {"id": None, "ok": False, "reason": "idle for 0.3 s: closed"}
+                assert readline(s) == {**notice, "closed": True}
+                assert s.recv(100) == b""
+                s.close()
+            assert busy.status()["server"]["idle_closed"] == 2
+            time.sleep(0.5)  # idle itself now: closed, and opened again by the next request
+            assert busy.stop() == {"queued": "stop"}
+    finally:
+        srv.stop()
+
+
+def test_the_idlest_client_gives_its_slot_to_a_newcomer(sockdir, monkeypatch):
+    monkeypatch.setattr("smactl.loop.control.transport.EVICT_IDLE_S", 0.2)
+    srv = ControlServer(config(), sockdir / "s.sock").start()
+    try:
+        socks = [raw(srv.path) for _ in range(MAX_CLIENTS)]
+        assert wait_for(lambda: srv.stats()["clients"] == MAX_CLIENTS)
+        time.sleep(0.3)
+        with ControlClient(srv.path) as c:  # a full slot: any command, any number of them
+            assert c.set(0.01, actuator="left") == {"queued": "set", "actuator": "left"}
+            assert c.status()["server"]["evicted"] == 1
+        assert readline(socks[0])["reason"].startswith("closed: idle for")
+    finally:
+        srv.stop()
+
+
+def test_status_and_stop_get_through_100_abusive_clients(server):
+    abusers = Abusers(server.path, 100).start()
+    try:
+        assert wait_for(lambda: abusers.reconnects > 100, timeout=10)  # the storm is on
+        assert wait_for(lambda: server.stats()["throttled"] > 0, timeout=10)
+        for _ in range(3):
+            with ControlClient(server.path, timeout=10) as c:
+                assert c.status()["server"]["clients"] >= MAX_CLIENTS
+                assert c.stop() == {"queued": "stop"}
+        with ControlClient(server.path, timeout=10) as c:  # a reserved slot serves no `set`
+            with pytest.raises(RefusedError, match=r"busy: 16 clients connected \(only status"):
+                c.set(0.01, actuator="left")
+    finally:
+        abusers.stop()
+    assert [type(x) for x in server.drain()] == [StopCommand] * 3
+    assert any(r.cmd == "stop" and r.accepted for r in server.records)
+
+
+def test_socket_idle_s_is_configured_bounded_and_followed(sockdir):
+    from smactl.config.problems import ConfigError
+
+    assert config().daemon.socket_idle_s == 30.0
+    for bad, why in [(0.5, "greater than or equal to 1"), (1e308, "less than or equal to 3600")]:
+        with pytest.raises(
+            ConfigError, match=re.escape(f"socket_idle_s = {bad!r}: Input should be {why}")
+        ):
+            validate_config({"daemon": {"socket_idle_s": bad}, "actuator": [{"name": "w"}]})
+    quick = validate_config({"daemon": {"socket_idle_s": 1}, "actuator": [{"name": "w"}]}, env=ENV)
+    srv = ControlServer(config(), sockdir / "s.sock").start()
+    try:
+        idle = raw(srv.path)
+        srv.update_config(quick)  # a reload applies it to the connections from then on
+        assert readline(idle)["reason"] == "idle for 1 s: closed"
+    finally:
+        srv.stop()

@@ -118,6 +118,14 @@ class DaemonConfig(_Section):
         "$RUNTIME_DIRECTORY/smactl.sock, else /run/smactl/smactl.sock if /run/smactl exists, "
         "else $XDG_RUNTIME_DIR/smactl/smactl.sock, else /tmp/smactl-UID/smactl.sock.",
     )
+    socket_idle_s: Number = Field(
+        30.0,
+        ge=1.0,
+        le=3600.0,
+        description="Seconds a control-socket client may stay connected without sending a "
+        "complete request (idle, or stuck in a partial line) before it is closed, so idle "
+        "connections cannot lock the operators out (1 .. 3600).",
+    )
     log_dir: PathValue | None = Field(
         None,
         description="Directory of the MCAP logs, one file per run. Default: $LOGS_DIRECTORY "

@@ -7,12 +7,18 @@ import itertools
 import json
 import os
 import socket
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, cast
 
 from smactl.config.paths import default_socket_path
 from smactl.loop.control.protocol import ControlError, RefusedError
+
+
+def _closed_unread(reply: Mapping[str, Any]) -> bool:
+    """A line the daemon closed the connection with before reading our request."""
+    return reply.get("id") is None and reply.get("closed") is True
 
 
 class ControlClient:
@@ -29,20 +35,31 @@ class ControlClient:
     def connect(self) -> ControlClient:
         """Open the connection (done by the first request otherwise)."""
         if self._sock is None:
+            self._sock = self._open()
+        return self
+
+    def _open(self) -> socket.socket:
+        """A connected socket. A full accept queue (EAGAIN: many clients connecting at once) is
+        waited out within the timeout, so an operator gets in behind a crowd."""
+        deadline = time.monotonic() + self.timeout
+        while True:
             s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             s.settimeout(self.timeout)
             try:
                 s.connect(str(self.path))
+                return s
             except OSError as err:
                 s.close()
+                if err.errno == errno.EAGAIN and time.monotonic() < deadline:
+                    time.sleep(0.005)
+                    continue
                 hint = {
                     errno.ENOENT: "no daemon running (socket missing)",
                     errno.ECONNREFUSED: "no daemon listening (stale socket)",
                     errno.EACCES: "permission denied (are you in the daemon's group?)",
+                    errno.EAGAIN: f"the daemon's accept queue stayed full for {self.timeout} s",
                 }.get(err.errno or 0, str(err))
                 raise ControlError(f"cannot connect to {self.path}: {hint}") from err
-            self._sock = s
-        return self
 
     def close(self) -> None:
         """Close the connection."""
@@ -60,10 +77,24 @@ class ControlClient:
         """Send one request object (an `id` is added if missing); return the whole reply."""
         req = dict(request)
         req.setdefault("id", next(self._ids))
+        deadline = time.monotonic() + self.timeout
+        while True:
+            reply = self._exchange(req)
+            if not _closed_unread(reply) or time.monotonic() >= deadline:
+                return reply
+            self.close()  # the daemon never read it (busy, idle): again on a new connection
+            time.sleep(0.005)
+
+    def _exchange(self, req: dict[str, Any]) -> dict[str, Any]:
+        """Send `req` and read its reply (or the line the daemon closed the connection with)."""
+        self._reopen_if_closed()
         sock = self.connect()._sock
         assert sock is not None
         try:
-            sock.sendall(json.dumps(req, allow_nan=False).encode() + b"\n")
+            try:
+                sock.sendall(json.dumps(req, allow_nan=False).encode() + b"\n")
+            except BrokenPipeError:
+                pass  # closed on us: the line saying why may still wait to be read
             while True:
                 nl = self._buf.find(b"\n")
                 if nl >= 0:
@@ -83,6 +114,26 @@ class ControlClient:
         except OSError as err:
             self.close()
             raise ControlError(f"connection to {self.path} failed: {err}") from err
+
+    def _reopen_if_closed(self) -> None:
+        """The daemon closes a connection left idle (`[daemon] socket_idle_s`): seen before
+        sending (end of file, maybe after the line saying why), it is opened again rather than
+        the request sent into it."""
+        sock = self._sock
+        if sock is None:
+            return
+        sock.setblocking(False)  # (MSG_DONTWAIT alone: Python would still wait for data)
+        try:
+            while chunk := sock.recv(65536):
+                self._buf += chunk  # replies to abandoned requests, or the closing line
+        except BlockingIOError:
+            return  # still open
+        except OSError:
+            pass  # reset: closed as well
+        finally:
+            sock.settimeout(self.timeout)
+        self.close()
+        self._buf.clear()
 
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
         """Send `{"cmd": cmd, **fields}` (None values left out); the result, or raise."""

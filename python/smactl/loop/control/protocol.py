@@ -16,6 +16,15 @@ from typing import Any
 MAX_REQUEST_BYTES = 64 * 1024
 #: Concurrent client connections served.
 MAX_CLIENTS = 16
+#: Connections beyond MAX_CLIENTS, served `status` and `stop` only (operators always get in).
+RESERVED_CLIENTS = 8
+#: Seconds without a request after which a client in a reserved slot is closed.
+RESERVED_WAIT_S = 1.0
+#: Seconds without a request after which a client gives its slot to a newcomer when all are
+#: taken (a client is closed anyway after the configured `[daemon] socket_idle_s`).
+EVICT_IDLE_S = 5.0
+#: Request lines of one client answered per turn of the server's loop (a flooder waits).
+LINES_PER_TURN = 8
 #: Unsent reply bytes tolerated for a client that does not read its replies.
 MAX_PENDING_REPLY_BYTES = 1 << 20
 #: The request log keeps this much of each request line.

@@ -21,6 +21,7 @@ from typing import Any
 from smactl.config.schema import Config
 from smactl.loop.control.commands import Command, RequestRecord
 from smactl.loop.control.protocol import (
+    MAX_CLIENTS,
     MAX_REQUEST_BYTES,
     RefusalError,
     decode_request,
@@ -39,7 +40,8 @@ class ControlServer:
 
     `on_request(record)` runs on the server thread for every request: keep it quick and
     non-blocking (e.g. `McapLogger.log`). `max_queue` bounds the commands waiting for the loop;
-    beyond it requests are refused as busy.
+    beyond it requests are refused as busy. A client is closed after `idle_s` without a request
+    (default: the config's `[daemon] socket_idle_s`, followed on `update_config`).
     """
 
     def __init__(
@@ -50,6 +52,7 @@ class ControlServer:
         on_request: Callable[[RequestRecord], None] | None = None,
         max_queue: int = 256,
         mode: int = 0o660,
+        idle_s: float | None = None,
     ) -> None:
         socket_path = Path(path) if path is not None else config.daemon.socket
         assert socket_path is not None
@@ -58,6 +61,7 @@ class ControlServer:
         self._on_request = on_request
         self._max_queue = max_queue
         self._mode = mode
+        self._idle_s = idle_s
         self._queue: deque[Command] = deque()
         self._status: Mapping[str, Any] | None = None
         self._conns: Connections | None = None
@@ -85,13 +89,20 @@ class ControlServer:
     def update_config(self, config: Config) -> None:
         """Validate later requests against `config` (after a reload)."""
         self._validator = RequestValidator(config)
+        if self._conns is not None and self._idle_s is None:
+            self._conns.idle_s = config.daemon.socket_idle_s
 
     # -- lifecycle -------------------------------------------------------------------------
 
     def start(self) -> ControlServer:
         """Bind the socket and start serving."""
         listener, self._inode = bind(self.path, self._mode)
-        self._conns = Connections(listener, self._handle, self._oversize, self.counts)
+        idle_s = (
+            self._idle_s
+            if self._idle_s is not None
+            else self._validator.config.daemon.socket_idle_s
+        )
+        self._conns = Connections(listener, self._handle, self._oversize, self.counts, idle_s)
         self._thread = threading.Thread(
             target=self._conns.serve, args=(self._stop,), name="control-socket", daemon=True
         )
@@ -145,14 +156,18 @@ class ControlServer:
         self.counts["refused"] += 1
         return reply(None, False, reason=reason)
 
-    def _handle(self, line: bytes) -> bytes:
+    def _handle(self, line: bytes, reserved: bool = False) -> bytes:
         """One request line -> one reply line; report it. Never raises: an unforeseen error in
-        one request is answered as an internal error, so the thread that serves `stop` lives."""
+        one request is answered as an internal error, so the thread that serves `stop` lives.
+        `reserved`: from a client in a reserved slot (every slot is taken), where only `status`
+        and `stop` are served."""
         self.counts["requests"] += 1
         record = RequestRecord(request_text(line), False, None)
         try:
             obj, rid, cmd = decode_request(line)
             record = replace(record, id=rid, cmd=cmd)
+            if reserved and cmd not in ("status", "stop"):
+                raise RefusalError(f"busy: {MAX_CLIENTS} clients connected (only status and stop)")
             out, record = self._answer(obj, record)
         except RefusalError as refused:
             out, record = self._refusal(record, refused.reason)
