@@ -199,10 +199,10 @@ class Connections:
                 self._guarded(key.fd, self._event, key, events)
             for fd in list(self._backlog):
                 self._guarded(fd, self._serve_backlog, fd)
-            self._expire(time.monotonic())
+            self._guarded(-1, self._expire, time.monotonic())
 
     def _guarded(self, fd: int, step: Callable[..., None], *args: object) -> None:
-        """`step(*args)` for the client on `fd`; if it fails, drop that client only."""
+        """`step(*args)` for the client on `fd` (-1: none); if it fails, drop that client only."""
         try:
             step(*args)
         except Exception:  # one client's failure must not end the thread serving `stop`
