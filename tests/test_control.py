@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import socket
 import stat
@@ -14,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from abuse import Abusers
 from smactl.config.load import validate_config
 from smactl.loop.control import (
     MAX_CLIENTS,
@@ -327,10 +329,15 @@ def test_stale_socket_is_replaced_live_one_is_not(sockdir):
         ControlServer(config(), path).start()
 
 
+def mkdir_mode(parent: Path, name: str, mode: int) -> Path:
+    d = parent / name
+    d.mkdir()
+    os.chmod(d, mode)  # whatever the umask
+    return d
+
+
 def test_unsafe_directory_and_long_path_refused(sockdir):
-    open_dir = sockdir / "open"
-    open_dir.mkdir()
-    os.chmod(open_dir, 0o777)
+    open_dir = mkdir_mode(sockdir, "open", 0o777)
     with pytest.raises(ControlError, match="world-writable"):
         ControlServer(config(), open_dir / "s.sock").start()
     with pytest.raises(ControlError, match="too long"):
@@ -418,3 +425,197 @@ def test_set_accepted_exactly_when_valid(shared_server, strain, actuator):
         assert len(cmds) == 1 and cmds[0].strain == strain
     else:
         assert cmds == []
+
+
+# -- issue 17: a request line must never end the socket thread ---------------------------------
+
+KILLER_LINES = [
+    (b"[" * 2000, "nested deeper than 16 levels"),  # RecursionError in json.loads
+    (b'{"cmd": "status", "id": ' + b"9" * 5000 + b"}", "integer of more than 100 digits"),
+    (b'{"cmd": "set", "x": ' + b"[" * 17 + b"]" * 17 + b"}", "nested deeper than 16 levels"),
+    (b'{"cmd": "stop", "cmd": "set"}', "duplicate key 'cmd'"),
+]
+
+
+@pytest.mark.parametrize(
+    ("line", "reason"), KILLER_LINES, ids=["brackets", "digits", "nesting", "duplicate"]
+)
+def test_a_hostile_line_is_refused_and_the_server_lives(server, line, reason):
+    s = raw(server.path)
+    s.sendall(line + b"\n")
+    got = readline(s)
+    assert got["ok"] is False and reason in got["reason"], got
+    s.close()
+    assert server.records[-1].request == line[:4096].decode() and not server.records[-1].accepted
+    with ControlClient(server.path, timeout=2) as c:  # the same server still answers
+        assert c.status()["server"]["refused"] == 1
+        assert c.stop() == {"queued": "stop"}
+    assert [type(x) for x in server.drain()] == [StopCommand]
+
+
+class _Unserialisable(dict):
+    def items(self):
+        raise RuntimeError("a snapshot that breaks json.dumps")
+
+
+def test_an_internal_error_is_answered_counted_and_logged(server):
+    server.publish_status(_Unserialisable(state="running"))
+    with ControlClient(server.path, timeout=2) as c:
+        reply = c.call({"cmd": "status", "id": 5})
+        assert reply == {"id": 5, "ok": False, "reason": "internal error: RuntimeError"}
+        server.publish_status({"state": "running"})
+        assert c.status()["server"]["internal_errors"] == 1
+        assert c.stop() == {"queued": "stop"}
+    rec = server.records[0]
+    assert (rec.accepted, rec.reason, rec.id, rec.cmd) == (
+        False,
+        "internal error: RuntimeError",
+        5,
+        "status",
+    )
+
+
+def test_a_failing_client_event_drops_that_client_only(sockdir):
+    from smactl.loop.control.protocol import reply
+    from smactl.loop.control.transport import Connections, bind
+
+    def handle(line, *_):
+        if line == b"boom":
+            raise RuntimeError("a bug below the server's catch-all")
+        return reply(None, True, result={"echo": line.decode()})
+
+    listener, _ = bind(sockdir / "t.sock", 0o600)
+    counts: dict[str, int] = {}
+    conns = Connections(listener, handle, lambda head: b"", counts)
+    stop = threading.Event()
+    thread = threading.Thread(target=conns.serve, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        bad, good = raw(sockdir / "t.sock"), raw(sockdir / "t.sock")
+        bad.sendall(b"boom\n")
+        assert bad.recv(100) == b""  # that client is dropped
+        good.sendall(b"hello\n")
+        assert readline(good)["result"] == {"echo": "hello"}  # the others are still served
+        assert counts["transport_errors"] == 1 and thread.is_alive()
+        bad.close()
+        good.close()
+    finally:
+        stop.set()
+        conns.wake()
+        thread.join(5)
+        conns.drop_all()
+        listener.close()
+        conns.close()
+
+
+def test_traj_file_from_a_device_or_a_fifo_is_refused_at_once(server, sockdir):
+    fifo = sockdir / "fifo.csv"
+    os.mkfifo(fifo)
+    with ControlClient(server.path, timeout=2) as c:
+        for path in ("/dev/zero", str(fifo)):
+            start = time.monotonic()
+            with pytest.raises(RefusedError, match=r"cannot read .* as a trajectory file"):
+                c.traj("file", actuator="left", path=path)
+            assert time.monotonic() - start < 1.0
+        assert c.stop() == {"queued": "stop"}  # the socket thread was never held
+
+
+def test_socket_directory_must_be_ours_and_private():
+    from smactl.loop.control.transport import dir_refusal
+
+    d = stat.S_IFDIR
+    me, other, root = 1000, 1001, 0
+    assert dir_refusal(d | 0o750, me, me) is None
+    assert dir_refusal(d | 0o755, root, me) is None  # /run
+    assert dir_refusal(d | 0o700, root, root) is None
+    assert "belongs to uid 1001" in dir_refusal(d | 0o700, other, me)  # a pre-made /tmp/smactl-UID
+    assert "belongs to uid 1001" in dir_refusal(d | 0o700, other, root)
+    assert dir_refusal(d | 0o770, me, me) == "is group-writable"
+    assert dir_refusal(d | 0o757, me, me) == "is world-writable"
+    assert dir_refusal(d | stat.S_ISVTX | 0o777, root, me) == "is world-writable"  # /tmp itself
+    assert dir_refusal(stat.S_IFREG | 0o600, me, me) == "is not a directory"
+
+
+def test_group_writable_or_unreachable_directory_refused(sockdir):
+    shared = mkdir_mode(sockdir, "shared", 0o770)
+    with pytest.raises(ControlError, match="group-writable: refusing"):
+        ControlServer(config(), shared / "s.sock").start()
+    (sockdir / "file").write_text("")
+    with pytest.raises(ControlError, match="cannot create or reach the socket's directory"):
+        ControlServer(config(), sockdir / "file" / "sub" / "s.sock").start()
+
+
+# -- issue 17: operators always get in ---------------------------------------------------------
+
+
+def test_idle_and_partial_line_clients_are_closed(sockdir):
+    srv = ControlServer(config(), sockdir / "s.sock", idle_s=0.3).start()
+    try:
+        idle, partial = raw(srv.path), raw(srv.path)
+        partial.sendall(b'{"cmd": "status", "id": 1')  # never finished
+        with ControlClient(srv.path) as busy:
+            for _ in range(8):  # a client that keeps asking is never idle
+                busy.status()
+                time.sleep(0.1)
+            for s in (idle, partial):
+                notice = {"id": None, "ok": False, "reason": "idle for 0.3 s: closed"}
+                assert readline(s) == {**notice, "closed": True}
+                assert s.recv(100) == b""
+                s.close()
+            assert busy.status()["server"]["idle_closed"] == 2
+            time.sleep(0.5)  # idle itself now: closed, and opened again by the next request
+            assert busy.stop() == {"queued": "stop"}
+    finally:
+        srv.stop()
+
+
+def test_the_idlest_client_gives_its_slot_to_a_newcomer(sockdir, monkeypatch):
+    monkeypatch.setattr("smactl.loop.control.transport.EVICT_IDLE_S", 0.2)
+    srv = ControlServer(config(), sockdir / "s.sock").start()
+    try:
+        socks = [raw(srv.path) for _ in range(MAX_CLIENTS)]
+        assert wait_for(lambda: srv.stats()["clients"] == MAX_CLIENTS)
+        time.sleep(0.3)
+        with ControlClient(srv.path) as c:  # a full slot: any command, any number of them
+            assert c.set(0.01, actuator="left") == {"queued": "set", "actuator": "left"}
+            assert c.status()["server"]["evicted"] == 1
+        assert readline(socks[0])["reason"].startswith("closed: idle for")
+    finally:
+        srv.stop()
+
+
+def test_status_and_stop_get_through_100_abusive_clients(server):
+    abusers = Abusers(server.path, 100).start()
+    try:
+        assert wait_for(lambda: abusers.reconnects > 100, timeout=10)  # the storm is on
+        assert wait_for(lambda: server.stats()["throttled"] > 0, timeout=10)
+        for _ in range(3):
+            with ControlClient(server.path, timeout=10) as c:
+                assert c.status()["server"]["clients"] >= MAX_CLIENTS
+                assert c.stop() == {"queued": "stop"}
+        with ControlClient(server.path, timeout=10) as c:  # a reserved slot serves no `set`
+            with pytest.raises(RefusedError, match=r"busy: 16 clients connected \(only status"):
+                c.set(0.01, actuator="left")
+    finally:
+        abusers.stop()
+    assert [type(x) for x in server.drain()] == [StopCommand] * 3
+    assert any(r.cmd == "stop" and r.accepted for r in server.records)
+
+
+def test_socket_idle_s_is_configured_bounded_and_followed(sockdir):
+    from smactl.config.problems import ConfigError
+
+    assert config().daemon.socket_idle_s == 30.0
+    for bad, why in [(0.5, "greater than or equal to 1"), (1e308, "less than or equal to 3600")]:
+        with pytest.raises(
+            ConfigError, match=re.escape(f"socket_idle_s = {bad!r}: Input should be {why}")
+        ):
+            validate_config({"daemon": {"socket_idle_s": bad}, "actuator": [{"name": "w"}]})
+    quick = validate_config({"daemon": {"socket_idle_s": 1}, "actuator": [{"name": "w"}]}, env=ENV)
+    srv = ControlServer(config(), sockdir / "s.sock").start()
+    try:
+        idle = raw(srv.path)
+        srv.update_config(quick)  # a reload applies it to the connections from then on
+        assert readline(idle)["reason"] == "idle for 1 s: closed"
+    finally:
+        srv.stop()

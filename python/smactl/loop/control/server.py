@@ -14,12 +14,14 @@ import os
 import threading
 from collections import deque
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from smactl.config.schema import Config
 from smactl.loop.control.commands import Command, RequestRecord
 from smactl.loop.control.protocol import (
+    MAX_CLIENTS,
     MAX_REQUEST_BYTES,
     RefusalError,
     decode_request,
@@ -29,13 +31,17 @@ from smactl.loop.control.protocol import (
 from smactl.loop.control.requests import RequestValidator
 from smactl.loop.control.transport import Connections, bind, unlink_if_ours
 
+#: The server's counters (`status`'s `server`); `transport` adds its own.
+_COUNTERS = ("requests", "accepted", "refused", "oversize", "callback_errors", "internal_errors")
+
 
 class ControlServer:
     """The daemon's side of the control socket (see the module doc).
 
     `on_request(record)` runs on the server thread for every request: keep it quick and
     non-blocking (e.g. `McapLogger.log`). `max_queue` bounds the commands waiting for the loop;
-    beyond it requests are refused as busy.
+    beyond it requests are refused as busy. A client is closed after `idle_s` without a request
+    (default: the config's `[daemon] socket_idle_s`, followed on `update_config`).
     """
 
     def __init__(
@@ -46,6 +52,7 @@ class ControlServer:
         on_request: Callable[[RequestRecord], None] | None = None,
         max_queue: int = 256,
         mode: int = 0o660,
+        idle_s: float | None = None,
     ) -> None:
         socket_path = Path(path) if path is not None else config.daemon.socket
         assert socket_path is not None
@@ -54,15 +61,14 @@ class ControlServer:
         self._on_request = on_request
         self._max_queue = max_queue
         self._mode = mode
+        self._idle_s = idle_s
         self._queue: deque[Command] = deque()
         self._status: Mapping[str, Any] | None = None
         self._conns: Connections | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._inode: tuple[int, int] | None = None
-        self.counts = dict.fromkeys(
-            ("connections", "requests", "accepted", "refused", "oversize", "callback_errors"), 0
-        )
+        self.counts = dict.fromkeys(_COUNTERS, 0)
 
     # -- the loop's side -------------------------------------------------------------------
 
@@ -83,13 +89,20 @@ class ControlServer:
     def update_config(self, config: Config) -> None:
         """Validate later requests against `config` (after a reload)."""
         self._validator = RequestValidator(config)
+        if self._conns is not None and self._idle_s is None:
+            self._conns.idle_s = config.daemon.socket_idle_s
 
     # -- lifecycle -------------------------------------------------------------------------
 
     def start(self) -> ControlServer:
         """Bind the socket and start serving."""
         listener, self._inode = bind(self.path, self._mode)
-        self._conns = Connections(listener, self._handle, self._oversize, self.counts)
+        idle_s = (
+            self._idle_s
+            if self._idle_s is not None
+            else self._validator.config.daemon.socket_idle_s
+        )
+        self._conns = Connections(listener, self._handle, self._oversize, self.counts, idle_s)
         self._thread = threading.Thread(
             target=self._conns.serve, args=(self._stop,), name="control-socket", daemon=True
         )
@@ -143,25 +156,40 @@ class ControlServer:
         self.counts["refused"] += 1
         return reply(None, False, reason=reason)
 
-    def _handle(self, line: bytes) -> bytes:
-        """One request line -> one reply line; report it."""
+    def _handle(self, line: bytes, reserved: bool = False) -> bytes:
+        """One request line -> one reply line; report it. Never raises: an unforeseen error in
+        one request is answered as an internal error, so the thread that serves `stop` lives.
+        `reserved`: from a client in a reserved slot (every slot is taken), where only `status`
+        and `stop` are served."""
         self.counts["requests"] += 1
-        text = request_text(line)
-        rid: int | str | None = None
-        cmd: str | None = None
+        record = RequestRecord(request_text(line), False, None)
         try:
             obj, rid, cmd = decode_request(line)
-            result = self._result(obj, cmd)
+            record = replace(record, id=rid, cmd=cmd)
+            if reserved and cmd not in ("status", "stop"):
+                raise RefusalError(f"busy: {MAX_CLIENTS} clients connected (only status and stop)")
+            out, record = self._answer(obj, record)
         except RefusalError as refused:
-            self.counts["refused"] += 1
-            self._record(RequestRecord(text, False, refused.reason, rid, cmd))
-            return reply(rid, False, reason=refused.reason)
+            out, record = self._refusal(record, refused.reason)
+        except Exception as err:  # a bug here must not end the socket thread
+            self.counts["internal_errors"] += 1
+            out, record = self._refusal(record, f"internal error: {type(err).__name__}")
+        self._record(record)
+        return out
+
+    def _refusal(self, record: RequestRecord, reason: str) -> tuple[bytes, RequestRecord]:
+        self.counts["refused"] += 1
+        return reply(record.id, False, reason=reason), replace(record, reason=reason)
+
+    def _answer(self, obj: Mapping[str, Any], record: RequestRecord) -> tuple[bytes, RequestRecord]:
+        """The accepted request's reply and record (`RefusalError` if refused)."""
+        result = self._result(obj, record.cmd)
         self.counts["accepted"] += 1
-        self._record(RequestRecord(text, True, None, rid, cmd))
+        record = replace(record, accepted=True)
         try:
-            return reply(rid, True, result=result)
+            return reply(record.id, True, result=result), record
         except (TypeError, ValueError) as err:  # a status snapshot that is not JSON
-            return reply(rid, False, reason=f"status is not serialisable: {err}")
+            return reply(record.id, False, reason=f"status is not serialisable: {err}"), record
 
     def _result(self, obj: Mapping[str, Any], cmd: str | None) -> dict[str, Any]:
         """The accepted request's result: the status, or the command queued for the loop."""
