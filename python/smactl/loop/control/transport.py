@@ -50,6 +50,10 @@ from smactl.loop.control.protocol import (
 # -- the socket file ----------------------------------------------------------------------------
 
 
+#: Longest AF_UNIX socket path in bytes (sun_path is 108 bytes with its NUL).
+MAX_SOCKET_PATH_BYTES = 107
+
+
 def dir_refusal(mode: int, owner: int, euid: int) -> str | None:
     """Why a directory (its `st_mode` and `st_uid`) may not hold the control socket of a daemon
     running as `euid`; None if it may.
@@ -69,7 +73,7 @@ def dir_refusal(mode: int, owner: int, euid: int) -> str | None:
     return None
 
 
-def _check_dir(d: Path) -> None:
+def check_dir(d: Path) -> None:
     """Create the socket's directory (0750), or check an existing one (`dir_refusal`)."""
     try:
         try:
@@ -103,9 +107,11 @@ def _refuse_live(path: Path) -> None:
 def bind(path: Path, mode: int) -> tuple[socket.socket, tuple[int, int]]:
     """The listening socket at `path` with permissions `mode`, and the file's (device, inode)
     so that only this file is removed at the end."""
-    if len(os.fsencode(path)) > 107:
-        raise ControlError(f"socket path too long for AF_UNIX (max 107 bytes): {path}")
-    _check_dir(path.parent)
+    if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
+        raise ControlError(
+            f"socket path too long for AF_UNIX (max {MAX_SOCKET_PATH_BYTES} bytes): {path}"
+        )
+    check_dir(path.parent)
     if path.exists() or path.is_symlink():
         _refuse_live(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")

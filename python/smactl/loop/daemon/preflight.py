@@ -23,12 +23,9 @@ from smactl.daq.base import DaqError
 from smactl.daq.plugins import BUILTIN, PluginError, create_backend
 from smactl.loop.control.protocol import ControlError
 
-# transport's own check, imported rather than copied; `_check_dir` is private there (it also
-# creates a missing directory, so it is only called here on one that exists).
-from smactl.loop.control.transport import _check_dir
-
-#: Longest AF_UNIX socket path in bytes (sun_path is 108 bytes with its NUL), as `bind` refuses.
-MAX_SOCKET_PATH_BYTES = 107
+# transport's own check, imported rather than copied (it also creates a missing directory, so
+# it is only called here on one that exists).
+from smactl.loop.control.transport import MAX_SOCKET_PATH_BYTES, check_dir
 
 
 def system_problems(config: Config) -> list[Problem]:
@@ -66,7 +63,7 @@ def log_dir_problem(log_dir: Path) -> Problem | None:
 
 def socket_problems(path: Path) -> list[Problem]:
     """`daemon.socket`: short enough for AF_UNIX, in a directory `bind` accepts (see
-    `transport._check_dir`) or can create, and not an existing file that is not a socket."""
+    `transport.check_dir`) or can create, and not an existing file that is not a socket."""
     out: list[Problem] = []
     if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
         out.append(
@@ -89,7 +86,7 @@ def _socket_dir_reason(d: Path) -> str | None:
     if not d.exists():
         return writable_dir(d)
     try:
-        _check_dir(d)
+        check_dir(d)
     except ControlError as err:
         return str(err)
     return writable_dir(d)
