@@ -102,9 +102,14 @@ def test_can_backend_with_emulator_silence_and_garbage(tmp_path: Path, sockdir, 
         assert d.status()["actuators"]["wire1"]["command_a"] == 0.0  # open loop, yet zero
         d.wait_until(t_silent + 0.5)
         (ctl / "silent").unlink()
-        while d.status()["actuators"]["wire1"]["fault"] != "none":
-            assert time.monotonic() < end, d.status()
-            time.sleep(0.02)
+        # The device is back, the fault stays latched (a hardware backend) until cleared.
+        st = d.wait_until(d.status()["t"] + 0.5)
+        a = st["actuators"]["wire1"]
+        assert a["fault"] == "sensor_stale" and a["command_a"] == 0.0 and a["latch"]
+        r = d.cli("clear", "wire1", "--reason", "device back")
+        assert r.returncode == 0, r.stderr
+        assert d.status()["actuators"]["wire1"]["idle"]  # restarted idle: told a current again
+        assert d.cli("set", "--current", "0.3").returncode == 0
         t_back = d.status()["t"]
         d.wait_until(t_back + 0.3)
         assert d.status()["actuators"]["wire1"]["command_a"] == pytest.approx(0.3)
@@ -132,7 +137,7 @@ def test_can_backend_with_emulator_silence_and_garbage(tmp_path: Path, sockdir, 
     codes = [e["code"] for e in events(log, actuator="wire1")]
     assert "sensor_stale" in codes
     i = codes.index("sensor_stale")
-    assert codes[i + 1] == "fault_cleared"
+    assert codes[i + 1 : i + 3] == ["fault_latch_cleared", "fault_cleared"]
     assert codes.count("sensor_stale") == 1  # the garbage caused no fault
     state = log.topic("/sma/wire1/state")
     control = log.topic("/sma/wire1/control")

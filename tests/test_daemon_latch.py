@@ -91,8 +91,10 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
     (cleared,) = [e for e in events if e["code"] == "fault_latch_cleared"]
     assert "wire checked, sensor reseated" in cleared["message"]
     assert cleared["uid"] == os.getuid()
-    refusal = [c for c in read_log(first).topic("/commands") if c["cmd"] == "clear"]
-    assert refusal and not refusal[0]["accepted"] and "still present" in refusal[0]["reason"]
+    # The first run was killed: what it flushed before still reads (the refusal among it).
+    (refused,) = [e for e in read_log(first).topic("/events") if e["code"] == "clear_refused"]
+    assert "too soon" in refused["message"] and "still present" in refused["message"]
+    assert refused["uid"] == os.getuid()
 
 
 def test_self_clearing_faults_are_refused_on_hardware(

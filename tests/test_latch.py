@@ -108,3 +108,20 @@ def test_a_latch_from_a_file_is_checked(bad: object) -> None:
 def test_a_latch_round_trips() -> None:
     a = Latch("sensor_stale", "last reading 0.1 s old", 1.5, 1.7e9)
     assert Latch.from_dict(a.to_dict()) == a
+
+
+def test_an_actuator_never_driven_does_not_latch() -> None:
+    # At start the sensor may not have spoken yet, or the actuator idles: zero current anyway,
+    # and a latch would only stand between the operator and the first setpoint.
+    loop, daq, _ = broken_loop(latching=True)
+    loop.set_setpoint("w", math.nan)  # idle
+    periods(loop, 3)
+    daq.repeat = True
+    assert periods(loop, FROZEN)[-1]["fault"] == "sensor_stale"
+    daq.repeat = False
+    assert periods(loop, 3)[-1]["fault"] == "none" and not loop.latches
+    loop.set_setpoint("w", 0.03)
+    periods(loop, 5)
+    daq.repeat = True
+    periods(loop, FROZEN)
+    assert loop.latches["w"].code == "sensor_stale"  # driven once: now it latches

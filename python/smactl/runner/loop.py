@@ -130,6 +130,10 @@ class ControlLoop:
         self.self_clearing = frozenset(self_clearing)
         self.latches: dict[str, Latch] = {}
         self.latch_changes = 0
+        #: Actuators that have been driven on a good reading since they started (or were
+        #: cleared): only their faults latch. An actuator never yet driven (idle, or waiting for
+        #: its sensor's first reading at start) is at zero current anyway.
+        self.armed: set[str] = set()
         #: What each actuator's own checks found this period, latch or not (the cause).
         self.cause: dict[str, Refusal | None] = dict.fromkeys(names)
         #: Whether the DAQ's last read / command was slow (an event marks each slow spell).
@@ -205,6 +209,15 @@ class ControlLoop:
         self.latches[name] = Latch(code, detail, self.t_last, time.time())
         self.latch_changes += 1
 
+    def _latches(self, name: str, fault: str) -> bool:
+        """Whether `fault` latches on `name` now (see `armed`)."""
+        return (
+            self.latching
+            and name in self.armed
+            and fault != "none"
+            and fault not in self.self_clearing
+        )
+
     def clear(self, name: str) -> str | None:
         """Clears `name`'s latch; the reason it cannot be cleared, or None when it was. Refused
         while the cause is still there (a bad reading, a failing DAQ, an estimated temperature
@@ -225,6 +238,7 @@ class ControlLoop:
         self.set_setpoint(name, math.nan)
         self.set_open_loop(name, math.nan)
         del self.latches[name]
+        self.armed.discard(name)
         self.latch_changes += 1
         return None
 
@@ -433,8 +447,10 @@ class ControlLoop:
         fault, detail = self._fault(i, out, why, idle)
         if not self._write_ok:  # what the driver does now is unknown: say so per actuator
             fault, detail = "daq_error", self.daq_error
+        if fault == "none" and not idle:
+            self.armed.add(name)
         latch = self.latches.get(name)
-        if latch is None and self.latching and fault not in ("none", *self.self_clearing):
+        if latch is None and self._latches(name, fault):
             self.latch(name, fault, detail)
             latch = self.latches[name]
         if latch is not None:

@@ -182,6 +182,41 @@ def _stop(args: argparse.Namespace) -> int:
     return _print_queued(result, "stop" + (" and exit" if args.exit else ""))
 
 
+#: Seconds `smactl clear` waits for the loop's decision.
+CLEAR_WAIT_S = 5.0
+
+
+def _clear(args: argparse.Namespace) -> int:
+    """Sends `clear`, then waits in `status` for the loop's decision on this request."""
+    try:
+        with ControlClient(_socket(args), timeout=args.timeout) as client:
+            reply = client.call(
+                {"cmd": "clear", "actuator": args.actuator, "reason": args.reason or ""}
+            )
+            if not reply.get("ok"):
+                fail(f"refused: {reply.get('reason')}")
+            name = reply["result"]["actuator"]
+            outcome = _clear_outcome(client, name, reply.get("id"))
+    except ControlError as err:
+        fail(str(err))
+    if not outcome["ok"]:
+        fail(outcome["message"], code=1)
+    print(f"{name}: {outcome['message']}")
+    return 0
+
+
+def _clear_outcome(client: ControlClient, name: str, rid: Any) -> dict[str, Any]:
+    """The loop's decision on `clear` request `rid` for actuator `name`, from `status`."""
+    end = time.monotonic() + CLEAR_WAIT_S
+    while time.monotonic() < end:
+        st = client.status().get("status") or {}
+        last = (st.get("actuators", {}).get(name) or {}).get("last_clear")
+        if last is not None and last.get("id") == rid:
+            return cast(dict[str, Any], last)
+        time.sleep(0.05)
+    fail(f"no decision from the daemon's loop within {CLEAR_WAIT_S:g} s (see smactl status)")
+
+
 def _fmt(x: Any, spec: str = ".4f", unit: str = "") -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "-"
@@ -210,6 +245,8 @@ def format_status(result: dict[str, Any]) -> str:
         )
         traj = f" (traj {a['trajectory']['kind']})" if a.get("trajectory") else ""
         fault = "" if a["fault"] == "none" else f"  SAFE: {a['fault']} {a['fault_detail']}"
+        if a.get("latch"):
+            fault += " [LATCHED]"
         lines.append(
             f"  {name}: {a['mode']:<9} {ref}{traj}  strain {_fmt(a['strain'])}  "
             f"T {_fmt(a['temperature_c'], '.1f', ' C')}  "
@@ -441,3 +478,16 @@ def register(sub: Any) -> None:
     p.add_argument("--exit", action="store_true", help="also stop the daemon")
     _client_options(p)
     p.set_defaults(func=_stop)
+
+    p = sub.add_parser(
+        "clear",
+        help="clear an actuator's latched fault, once its cause is gone",
+        description="Every fault in the daemon latches: the actuator stays at zero current "
+        "after the cause is gone, until a person clears it here. Refused (exit code 1) while "
+        "the cause is still present. Afterwards the controller restarts from its temperature "
+        "estimate, idle until `smactl set` or `smactl traj`. The reason and your uid are logged.",
+    )
+    p.add_argument("actuator", nargs="?", metavar="ACTUATOR", help="which actuator")
+    p.add_argument("--reason", "-r", metavar="TEXT", help="why it is safe now (logged)")
+    _client_options(p, actuator=False)
+    p.set_defaults(func=_clear)

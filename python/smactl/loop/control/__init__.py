@@ -16,6 +16,7 @@ Inside the package, `server` imports the others; `transport`, `requests` and `cl
 
 from smactl.loop.control.client import ControlClient
 from smactl.loop.control.commands import (
+    ClearCommand,
     Command,
     ModeCommand,
     ReloadCommand,
@@ -42,6 +43,7 @@ __all__ = [
     "MAX_LOGGED_REQUEST",
     "MAX_PENDING_REPLY_BYTES",
     "MAX_REQUEST_BYTES",
+    "ClearCommand",
     "Command",
     "ControlClient",
     "ControlError",

@@ -168,6 +168,10 @@ class ControlClient:
         """`smactl stop`: safe state for one or all actuators (and exit the daemon if asked)."""
         return self.request("stop", actuator=actuator, exit=exit or None)
 
+    def clear(self, actuator: str | None = None, reason: str = "") -> dict[str, Any]:
+        """`smactl clear`: ask the loop to clear a latched fault (it decides: see `status`)."""
+        return self.request("clear", actuator=actuator, reason=reason or None)
+
     def reload(self) -> dict[str, Any]:
         """Reload the daemon's config file."""
         return self.request("reload")

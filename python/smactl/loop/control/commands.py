@@ -55,6 +55,18 @@ class StopCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class ClearCommand:
+    """Clear the actuator's latched fault (`smactl clear`), if its cause is gone; `reason` and
+    the peer's `uid` (SO_PEERCRED) go into the log with it."""
+
+    actuator: str
+    reason: str = ""
+    uid: int | None = None
+    id: int | str | None = None
+    received: float = field(default_factory=time.monotonic)
+
+
+@dataclass(frozen=True, slots=True)
 class ReloadCommand:
     """Reload the config file, as on SIGHUP."""
 
@@ -62,7 +74,7 @@ class ReloadCommand:
     received: float = field(default_factory=time.monotonic)
 
 
-Command = SetCommand | TrajCommand | ModeCommand | StopCommand | ReloadCommand
+Command = SetCommand | TrajCommand | ModeCommand | StopCommand | ReloadCommand | ClearCommand
 
 
 @dataclass(frozen=True, slots=True)

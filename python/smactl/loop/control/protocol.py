@@ -34,7 +34,9 @@ MAX_NESTING = 16
 #: Longest integer in a request, in digits (Python refuses to parse more than 4300).
 MAX_INT_DIGITS = 100
 #: Every `cmd` the server knows.
-COMMANDS = ("set", "traj", "mode", "status", "stop", "reload")
+COMMANDS = ("set", "traj", "mode", "status", "stop", "reload", "clear")
+#: Longest `reason` of a `clear` (characters).
+MAX_REASON_CHARS = 256
 
 
 class ControlError(RuntimeError):

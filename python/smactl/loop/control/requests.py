@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
 
 from smactl.config.schema import MODES, Config
 from smactl.loop.control.commands import (
+    ClearCommand,
     Command,
     ModeCommand,
     ReloadCommand,
@@ -18,7 +19,7 @@ from smactl.loop.control.commands import (
     StopCommand,
     TrajCommand,
 )
-from smactl.loop.control.protocol import COMMANDS, RefusalError
+from smactl.loop.control.protocol import COMMANDS, MAX_REASON_CHARS, RefusalError
 from smactl.loop.trajectory import TrajectoryError, parse_trajectory
 
 Num = Annotated[float, Strict()]
@@ -45,6 +46,11 @@ class _ModeReq(_Req):
 class _StopReq(_Req):
     cmd: Literal["stop"]
     exit: Annotated[bool, Strict()] = False
+
+
+class _ClearReq(_Req):
+    cmd: Literal["clear"]
+    reason: Annotated[str, Strict(), Field(max_length=MAX_REASON_CHARS)] = ""
 
 
 class _TrajReq(_Req):
@@ -104,8 +110,9 @@ class RequestValidator:
             )
         return act
 
-    def command(self, obj: Mapping[str, Any]) -> Command | None:
-        """The command for `obj`, or None for `status` (answered by the server)."""
+    def command(self, obj: Mapping[str, Any], uid: int | None = None) -> Command | None:
+        """The command for `obj`, or None for `status` (answered by the server); `uid`: the
+        peer's, for the commands that record who sent them."""
         cmd = obj.get("cmd")
         if cmd not in COMMANDS:
             raise RefusalError(f"cmd: unknown command {cmd!r} (known: {', '.join(COMMANDS)})")
@@ -133,6 +140,9 @@ class RequestValidator:
             if r.mode not in MODES:
                 raise RefusalError(f"mode: unknown mode {r.mode!r} (known: {', '.join(MODES)})")
             return ModeCommand(act.name, r.mode, r.id)
+        if cmd == "clear":
+            r = _validate(_ClearReq, obj)
+            return ClearCommand(self._actuator(r.actuator).name, r.reason, uid, r.id)
         if cmd == "stop":
             r = _validate(_StopReq, obj)
             name = None if r.actuator is None else self._actuator(r.actuator).name

@@ -156,11 +156,11 @@ class ControlServer:
         self.counts["refused"] += 1
         return reply(None, False, reason=reason)
 
-    def _handle(self, line: bytes, reserved: bool = False) -> bytes:
+    def _handle(self, line: bytes, reserved: bool = False, uid: int | None = None) -> bytes:
         """One request line -> one reply line; report it. Never raises: an unforeseen error in
         one request is answered as an internal error, so the thread that serves `stop` lives.
         `reserved`: from a client in a reserved slot (every slot is taken), where only `status`
-        and `stop` are served."""
+        and `stop` are served; `uid`: the peer's."""
         self.counts["requests"] += 1
         record = RequestRecord(request_text(line), False, None)
         try:
@@ -168,7 +168,7 @@ class ControlServer:
             record = replace(record, id=rid, cmd=cmd)
             if reserved and cmd not in ("status", "stop"):
                 raise RefusalError(f"busy: {MAX_CLIENTS} clients connected (only status and stop)")
-            out, record = self._answer(obj, record)
+            out, record = self._answer(obj, record, uid)
         except RefusalError as refused:
             out, record = self._refusal(record, refused.reason)
         except Exception as err:  # a bug here must not end the socket thread
@@ -181,9 +181,11 @@ class ControlServer:
         self.counts["refused"] += 1
         return reply(record.id, False, reason=reason), replace(record, reason=reason)
 
-    def _answer(self, obj: Mapping[str, Any], record: RequestRecord) -> tuple[bytes, RequestRecord]:
+    def _answer(
+        self, obj: Mapping[str, Any], record: RequestRecord, uid: int | None
+    ) -> tuple[bytes, RequestRecord]:
         """The accepted request's reply and record (`RefusalError` if refused)."""
-        result = self._result(obj, record.cmd)
+        result = self._result(obj, record.cmd, uid)
         self.counts["accepted"] += 1
         record = replace(record, accepted=True)
         try:
@@ -191,9 +193,9 @@ class ControlServer:
         except (TypeError, ValueError) as err:  # a status snapshot that is not JSON
             return reply(record.id, False, reason=f"status is not serialisable: {err}"), record
 
-    def _result(self, obj: Mapping[str, Any], cmd: str | None) -> dict[str, Any]:
+    def _result(self, obj: Mapping[str, Any], cmd: str | None, uid: int | None) -> dict[str, Any]:
         """The accepted request's result: the status, or the command queued for the loop."""
-        command = self._validator.command(obj)
+        command = self._validator.command(obj, uid)
         if command is None:  # status
             return {"status": self._status, "server": self.stats()}
         if len(self._queue) >= self._max_queue:

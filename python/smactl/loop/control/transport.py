@@ -28,6 +28,7 @@ import os
 import selectors
 import socket
 import stat
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -152,6 +153,16 @@ class _Client:
     inbuf: bytearray = field(default_factory=bytearray)
     outbuf: bytearray = field(default_factory=bytearray)
     closing: bool = False  # close once outbuf is sent
+    uid: int | None = None  # the peer's user (SO_PEERCRED), None if the kernel did not say
+
+
+def _peer_uid(conn: socket.socket) -> int | None:
+    """The connected peer's uid (SO_PEERCRED: pid, uid, gid), None where it cannot be had."""
+    try:
+        creds = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    except (OSError, AttributeError):
+        return None
+    return int(struct.unpack("3i", creds)[1])
 
 
 #: Connections accepted per turn of the loop: enough to empty a crowded accept queue in a turn
@@ -172,7 +183,7 @@ class Connections:
     def __init__(
         self,
         listener: socket.socket,
-        handle: Callable[[bytes, bool], bytes],
+        handle: Callable[[bytes, bool, int | None], bytes],
         oversize: Callable[[bytes], bytes],
         counts: dict[str, int],
         idle_s: float = 30.0,
@@ -276,7 +287,7 @@ class Connections:
         conn.setblocking(False)
         self._counts["connections"] += 1
         now = time.monotonic()
-        c = _Client(conn, reserved=not self._free_slot(now), last=now)
+        c = _Client(conn, reserved=not self._free_slot(now), last=now, uid=_peer_uid(conn))
         self._clients[conn.fileno()] = c
         self._sel.register(conn, selectors.EVENT_READ, "client")
         # A client sends its request with the connection: serve it now, before newer
@@ -371,7 +382,7 @@ class Connections:
                 continue  # blank lines are ignored (and cheap: no copy of the buffer)
             served += 1
             c.last = time.monotonic()
-            self._send(c, self._handle(line, c.reserved))
+            self._send(c, self._handle(line, c.reserved, c.uid))
             if c.sock.fileno() == -1:
                 return  # dropped (it did not read its replies): serve it no further
         del c.inbuf[:pos]

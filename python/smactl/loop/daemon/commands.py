@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from smactl.config.schema import ActuatorConfig, Config
 from smactl.loop.control import commands as cmds
@@ -51,6 +52,8 @@ class Commands:
     ) -> None:
         self.loop = loop
         self.refs: dict[str, Reference] = {}
+        #: The outcome of each actuator's last `clear` (`id`, `ok`, `message`).
+        self.clears: dict[str, dict[str, Any]] = {}
         self._request_stop = request_stop
         self._request_reload = request_reload
 
@@ -86,6 +89,9 @@ class Commands:
             if cmd.exit:
                 self._request_stop("stop request", cmd.received)
             return
+        if isinstance(cmd, cmds.ClearCommand):
+            self._clear(cmd)
+            return
         act = config.get_actuator(cmd.actuator)
         if act is None:  # cannot happen: reloads never change the actuators
             return
@@ -118,6 +124,33 @@ class Commands:
                 f"accepted, but the actuator is in its safe state ({loop.state[act.name].fault})",
                 act.name,
             )
+
+    def _clear(self, cmd: cmds.ClearCommand) -> None:
+        """A person clears a latched fault: the loop decides (refused while the cause is
+        there); either way an event with the reason and the peer's uid, and the outcome in
+        `clears` for `status` (the CLI waits for it there)."""
+        name = cmd.actuator
+        why = self.loop.clear(name)
+        who = f"uid {cmd.uid}" if cmd.uid is not None else "an unknown user"
+        reason = cmd.reason or "no reason given"
+        if why is None:
+            self.refs.pop(name, None)
+            code, msg = "fault_latch_cleared", f"latched fault cleared by {who}: {reason}"
+        else:
+            code, msg = "clear_refused", f"clear refused ({who}: {reason}): {why}"
+        self.loop.log(
+            "/events",
+            {
+                "t": self.loop.t_last,
+                "level": "info" if why is None else "warning",
+                "code": code,
+                "message": msg,
+                "actuator": name,
+                "uid": cmd.uid,
+                "reason": cmd.reason,
+            },
+        )
+        self.clears[name] = {"id": cmd.id, "ok": why is None, "message": msg}
 
     def _set(
         self,

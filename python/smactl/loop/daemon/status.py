@@ -79,6 +79,7 @@ def _actuators(d: Daemon) -> dict[str, Any]:
             "fault": st.fault,
             "fault_detail": st.fault_detail,
             "latch": _latch(loop.latches.get(name), name),
+            "last_clear": d.commands.clears.get(name),
         }
     return acts
 
