@@ -184,7 +184,10 @@ REFUSALS = [
         },
         "traj: its current spans [0.1, 0.1] A, outside",
     ),
-    ({"cmd": "fly"}, "cmd: unknown command 'fly' (known: set, traj, mode, status, stop, reload)"),
+    (
+        {"cmd": "fly"},
+        "cmd: unknown command 'fly' (known: set, traj, mode, status, stop, reload, clear)",
+    ),
     ({"strain": 0.01}, "cmd: unknown command None"),
     ({"cmd": "status", "verbose": True}, "verbose: unknown key"),
     ({"cmd": "stop", "actuator": "nobody"}, "unknown actuator 'nobody'"),

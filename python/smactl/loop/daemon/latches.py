@@ -15,6 +15,7 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
+from smactl.mcaplog.private import FILE_MODE
 from smactl.runner.latch import Latch
 
 FILE_NAME = "latches.json"
@@ -57,7 +58,7 @@ def save(path: Path, latches: Mapping[str, Latch]) -> None:
     """Writes `latches` to `path` atomically (OSError to the caller)."""
     doc = {"format": FORMAT, "latches": {n: la.to_dict() for n, la in latches.items()}}
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o640)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             json.dump(doc, f, indent=1)

@@ -50,6 +50,7 @@ from smactl.loop.daemon.stats import LoopStats
 from smactl.loop.daemon.status import Health, status, status_line
 from smactl.loop.notify import Notifier
 from smactl.mcaplog import McapLogger, run_log_path, run_metadata
+from smactl.mcaplog.private import make_dirs
 from smactl.runner import FAULT_CODES, ControlLoop
 from smactl.runner.latch import Latch
 from smactl.sensing.channel import SensorChannel
@@ -430,7 +431,7 @@ class Daemon:
         assert config.daemon.state_dir is not None
         self.latch_path = latches.path_in(config.daemon.state_dir)
         try:
-            config.daemon.state_dir.mkdir(parents=True, exist_ok=True, mode=0o750)
+            make_dirs(config.daemon.state_dir)  # 0750 with its parents, as the logs'
             return latches.load(self.latch_path)
         except (OSError, latches.LatchFileError) as err:
             raise DaemonError(f"daemon.state_dir: {err}") from err
