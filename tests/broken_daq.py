@@ -32,7 +32,8 @@ class Broken:
     """`SimBackend` with one fault switched on at will: `repeat` returns the previous sample
     again (a frozen DAQ), `back_s` moves the backend's clock back, `frozen` keeps the values
     but moves the time on, `slow_s` makes `read()` take that long on the loop's clock,
-    `fail_command` makes `command()` raise (`fail_zero`: a zero command too)."""
+    `fail_command` makes `command()` raise (`fail_zero`: a zero command too), `volts_scale`
+    scales the measured voltage (an open or shorted wire)."""
 
     hardware = True
 
@@ -41,6 +42,7 @@ class Broken:
         self.clock = clock
         self.repeat = self.frozen = self.fail_command = self.fail_zero = False
         self.back_s = self.slow_s = 0.0
+        self.volts_scale = 1.0
         self.last: Sample | None = None
         self.commands: list[dict[str, float]] = []
 
@@ -56,6 +58,9 @@ class Broken:
         if self.frozen and self.last is not None:
             acts = {n: replace(self.last.actuators[n], t=a.t) for n, a in acts.items()}
         t = s.t
+        if self.volts_scale != 1.0:  # an open (>1) or shorted (<1) wire: V/I off its band
+            k = self.volts_scale
+            acts = {n: replace(a, voltage_v=a.voltage_v * k) for n, a in acts.items()}
         if self.back_s:  # the backend's clock jumps back: its sample's time and every reading's
             acts = {n: replace(a, t=a.t - self.back_s) for n, a in acts.items()}
             t -= self.back_s

@@ -261,7 +261,11 @@ def _check_name(value: str) -> str:
 #: An actuator's or sensor's name: it becomes a topic segment.
 Name = Annotated[str, Strict(), AfterValidator(_check_name)]
 #: Each limit that must lie above another key of the same table, and that key.
-_ABOVE = {"u_max_a": "u_min_a", "strain_max": "strain_min"}
+_ABOVE = {
+    "u_max_a": "u_min_a",
+    "strain_max": "strain_min",
+    "resistance_max_ohm": "resistance_min_ohm",
+}
 
 
 class ActuatorConfig(_Section):
@@ -331,6 +335,20 @@ class ActuatorConfig(_Section):
         "set it for a noisy analogue channel, where repeats are implausible, not for a "
         "quantised one.",
     )
+    resistance_min_ohm: Number | None = Field(
+        None,
+        gt=0.0,
+        le=1e4,
+        description="Lowest plausible measured wire resistance V/I (ohm), where the DAQ measures "
+        "both; below it (a short) the actuator goes to its safe state. Unset: not checked.",
+    )
+    resistance_max_ohm: Number | None = Field(
+        None,
+        gt=0.0,
+        le=1e4,
+        description="Highest plausible measured wire resistance V/I (ohm); above it (an open wire, "
+        "a loose lead) the actuator goes to its safe state. Unset: not checked.",
+    )
     mode: Mode = Field(
         "mpc",
         description='Controller at start-up: "mpc" (ANPMPC), "pid" (the baseline) or '
@@ -351,6 +369,14 @@ class ActuatorConfig(_Section):
         description="`[actuator.pid]`: PID baseline gains, passed to the core (e.g. kp, ki, kd).",
     )
 
+    def resistance_band(self) -> tuple[float, float] | None:
+        """`(resistance_min_ohm, resistance_max_ohm)`, an unset end open; None if neither."""
+        if self.resistance_min_ohm is None and self.resistance_max_ohm is None:
+            return None
+        low = self.resistance_min_ohm if self.resistance_min_ohm is not None else 0.0
+        high = self.resistance_max_ohm if self.resistance_max_ohm is not None else math.inf
+        return (low, high)
+
     @field_validator("model")
     @classmethod
     def _model_file(cls, value: Path | None, info: ValidationInfo) -> Path | None:
@@ -358,10 +384,10 @@ class ActuatorConfig(_Section):
 
     @field_validator(*_ABOVE)
     @classmethod
-    def _above_minimum(cls, value: float, info: ValidationInfo) -> float:
+    def _above_minimum(cls, value: float | None, info: ValidationInfo) -> float | None:
         key = _ABOVE[info.field_name or ""]
         low = info.data.get(key)
-        if low is not None and not value > low:
+        if value is not None and low is not None and not value > low:
             raise ValueError(f"must be greater than {key} ({low})")
         return value
 

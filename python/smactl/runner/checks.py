@@ -11,6 +11,9 @@ returns the same sample again, or whose clock stalls, is stale on the loop's clo
 fresh it says it is. A reading whose time goes back is refused (`sensor_clock_backwards`), and
 bit-identical values for longer than `frozen_after_s` on a channel whose noise makes repeats
 implausible are refused too (`sensor_frozen`; off by default, since quantised channels repeat).
+
+Heater check: where the DAQ measures the wire's voltage and current, a resistance V/I outside the
+configured band is refused (`resistance_out_of_band`: an open or shorted wire, a loose lead).
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ class ActuatorSpec:
     #: Bit-identical readings for longer than this (s, loop clock) are a frozen sensor; None:
     #: not checked (a quantised channel repeats legitimately).
     frozen_after_s: float | None = None
+    #: The band (ohm) the measured resistance V/I must lie in while it is measured (an open or
+    #: shorted wire, a loose lead); None: not checked.
+    resistance_band_ohm: tuple[float, float] | None = None
 
 
 @dataclass
@@ -73,6 +79,7 @@ class Limits:
     #: How many future setpoints the MPC uses (its N2, at most `PREVIEW_MAX`).
     preview_len: int
     frozen_after_s: float | None = None
+    resistance_band_ohm: tuple[float, float] | None = None
 
 
 def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
@@ -86,6 +93,7 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
         s["temperature_limit_c"],
         min(int(s["mpc"]["n2"]), PREVIEW_MAX),
         spec.frozen_after_s,
+        spec.resistance_band_ohm,
     )
 
 
@@ -156,9 +164,22 @@ def check_reading(
             f"strain {a.strain:g} outside the valid range "
             f"[{lim.strain_valid_min:g}, {lim.strain_valid_max:g}]"
         )
+    band = _resistance_refusal(a.resistance_ohm, lim.resistance_band_ohm)
+    if band is not None:
+        return band
     frozen = seen.frozen_for(now)
     if lim.frozen_after_s is not None and frozen > lim.frozen_after_s:
         return "sensor_frozen", (
             f"readings bit-identical for {frozen:.3f} s (limit {lim.frozen_after_s:g} s)"
         )
     return None
+
+
+def _resistance_refusal(r: float, band: tuple[float, float] | None) -> Refusal | None:
+    """A measured resistance outside its band (not measured, nan: nothing to judge)."""
+    if band is None or not math.isfinite(r) or band[0] <= r <= band[1]:
+        return None
+    return "resistance_out_of_band", (
+        f"measured resistance {r:.3f} ohm outside [{band[0]:g}, {band[1]:g}] ohm "
+        "(an open or shorted wire, a loose lead?)"
+    )

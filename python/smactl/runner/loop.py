@@ -47,6 +47,7 @@ FAULT_CODES = (
     "sensor_stale",
     "sensor_clock_backwards",
     "sensor_frozen",
+    "resistance_out_of_band",
     "sensor_non_finite",
     "sensor_out_of_range",
     "sensor_invalid",

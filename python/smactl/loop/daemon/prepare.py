@@ -88,6 +88,7 @@ def prepare(config: Config) -> list[PreparedActuator]:
             mode=act.mode,
             stale_after_s=act.stale_timeout_s,
             frozen_after_s=act.frozen_timeout_s,
+            resistance_band_ohm=act.resistance_band(),
         )
         out.append(PreparedActuator(spec, raw, source))
     if problems:
