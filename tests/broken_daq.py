@@ -33,7 +33,8 @@ class Broken:
     again (a frozen DAQ), `back_s` moves the backend's clock back, `frozen` keeps the values
     but moves the time on, `slow_s` makes `read()` take that long on the loop's clock,
     `fail_command` makes `command()` raise (`fail_zero`: a zero command too), `volts_scale`
-    scales the measured voltage (an open or shorted wire)."""
+    scales the measured voltage (an open or shorted wire), `open_heater` takes every command
+    and lets no current through."""
 
     hardware = True
 
@@ -41,6 +42,7 @@ class Broken:
         self.sim = SimBackend()
         self.clock = clock
         self.repeat = self.frozen = self.fail_command = self.fail_zero = False
+        self.open_heater = False
         self.back_s = self.slow_s = 0.0
         self.volts_scale = 1.0
         self.last: Sample | None = None
@@ -72,7 +74,8 @@ class Broken:
         if self.fail_command and (self.fail_zero or not zero):
             raise OSError("driver gone")
         self.commands.append(dict(currents))
-        self.sim.command(currents)
+        # An open heater: the command is taken, no current reaches the wire.
+        self.sim.command(dict.fromkeys(currents, 0.0) if self.open_heater else currents)
 
     def advance(self, dt: float) -> None:
         self.sim.advance(dt)

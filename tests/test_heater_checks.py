@@ -5,11 +5,13 @@ daemon latches like any fault."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
-from broken_daq import broken_loop, periods
+from broken_daq import TS, broken_loop, periods
 from smactl.config.load import validate_config
+from smactl.runner import ControlLoop
 
 
 def _resistance(loop_out: dict) -> float:
@@ -56,3 +58,49 @@ def test_the_band_is_configured_and_checked() -> None:
     assert validate_config({"actuator": [{"name": "w"}]}).actuator[0].resistance_band() is None
     with pytest.raises(ValueError, match="resistance_max_ohm"):
         validate_config({"actuator": [{**base, "resistance_max_ohm": 0.5}]})
+
+
+def _steps(loop: ControlLoop, levels: list[float], each: int) -> list[dict[str, Any]]:
+    """`each` periods at each setpoint of `levels`."""
+    out = []
+    for level in levels:
+        loop.set_setpoint("w", level)
+        out += periods(loop, each)
+    return out
+
+
+#: The simulated wire lags the package's model by up to about 2.5 s after a step (its thermal
+#: time constant is not the model's): a timeout of a few time constants, as docs/daemon.md says.
+TIMEOUT_S = 3.0
+
+
+def test_a_responding_wire_passes_the_heater_check() -> None:
+    # Steps up and down for 23 s with the check on: the model's expectation is met throughout.
+    loop, _, events = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
+    out = _steps(loop, [0.01, 0.035, 0.015, 0.04, 0.02, 0.03, 0.01, 0.035], 300)
+    assert all(o["fault"] == "none" for o in out), {o["fault"] for o in out}
+    assert not any(e["code"] == "no_response" for e in events)
+
+
+def test_an_open_heater_is_no_response_and_latches() -> None:
+    loop, daq, events = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
+    _steps(loop, [0.01], 200)
+    daq.open_heater = True  # commands taken, no current flows: the wire stays put
+    out = _steps(loop, [0.035], 600)
+    faulted = [i for i, o in enumerate(out) if o["fault"] == "no_response"]
+    assert faulted, "the open heater was never noticed"
+    first = faulted[0]
+    assert first * TS <= TIMEOUT_S  # the timeout counts from when the model expects a change
+    assert all(o["fault"] == "no_response" and o["command_a"] == 0.0 for o in out[first + 1 :])
+    (e,) = [e for e in events if e["code"] == "no_response"]
+    assert "expects a strain change" in e["message"] and "open heater" in e["message"]
+    daq.open_heater = False
+    assert loop.clear("w") is None  # a person fixed it: the check starts afresh
+    assert all(o["fault"] == "none" for o in _steps(loop, [0.03, 0.015], 300))
+
+
+def test_the_heater_check_is_off_unless_asked_for() -> None:
+    loop, daq, _ = broken_loop(latching=True)
+    _steps(loop, [0.01], 100)
+    daq.open_heater = True
+    assert all(o["fault"] == "none" for o in _steps(loop, [0.035], 300))

@@ -349,6 +349,21 @@ class ActuatorConfig(_Section):
         description="Highest plausible measured wire resistance V/I (ohm); above it (an open wire, "
         "a loose lead) the actuator goes to its safe state. Unset: not checked.",
     )
+    response_timeout_s: Number | None = Field(
+        None,
+        gt=0.0,
+        le=600.0,
+        description="Heater check: while driven, a wire whose measured strain does not follow "
+        "the model's expected change (at least response_min_strain) for this long (s) is not "
+        "responding (an open heater, a loose sensor): safe state. Unset: not checked. Set it "
+        "to a few times the wire's thermal time constant once the model fits the wire.",
+    )
+    response_min_strain: Number = Field(
+        0.003,
+        gt=0.0,
+        le=0.1,
+        description="The smallest expected strain change the heater check judges (fraction).",
+    )
     mode: Mode = Field(
         "mpc",
         description='Controller at start-up: "mpc" (ANPMPC), "pid" (the baseline) or '

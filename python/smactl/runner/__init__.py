@@ -9,9 +9,10 @@ This is the single loop body behind `smactl run` (the daemon paces it on a monot
   range), `ActuatorSpec` and the limits from the controller settings.
 - `messages`: the state and control messages from the record's one definition.
 - `latch`: a latched fault (code, detail, when), held until a person clears it.
+- `verify`: the heater check (the wire must follow the model's expected change).
 
-Inside the package `loop` imports the others; `messages`, `checks` and `latch` import no
-sibling.
+Inside the package `loop` imports the others; `messages`, `checks`, `latch` and `verify` import
+no sibling.
 """
 
 from smactl.runner.checks import PREVIEW_MAX, ActuatorSpec, ActuatorState

@@ -51,6 +51,11 @@ class ActuatorSpec:
     #: The band (ohm) the measured resistance V/I must lie in while it is measured (an open or
     #: shorted wire, a loose lead); None: not checked.
     resistance_band_ohm: tuple[float, float] | None = None
+    #: A driven wire whose strain does not follow the offline model's expected change for this
+    #: long (s) is not responding (`verify.ResponseCheck`); None: not checked.
+    response_timeout_s: float | None = None
+    #: The smallest expected strain change that is judged.
+    response_min_strain: float = 0.003
 
 
 @dataclass

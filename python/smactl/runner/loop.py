@@ -39,6 +39,7 @@ from smactl.runner.checks import (
 )
 from smactl.runner.latch import Latch
 from smactl.runner.messages import CONTROL, STATE
+from smactl.runner.verify import ResponseCheck
 
 #: Every fault code the loop reports (the core's and its own).
 FAULT_CODES = (
@@ -48,6 +49,7 @@ FAULT_CODES = (
     "sensor_clock_backwards",
     "sensor_frozen",
     "resistance_out_of_band",
+    "no_response",
     "sensor_non_finite",
     "sensor_out_of_range",
     "sensor_invalid",
@@ -65,6 +67,13 @@ SLOW_IO_FRACTION = 0.5
 LogFn = Callable[[str, Mapping[str, Any]], object]
 
 MODES = ("mpc", "pid", "open-loop")
+
+
+def _response_check(spec: ActuatorSpec) -> ResponseCheck | None:
+    """The heater check `spec` asks for, or None."""
+    if spec.response_timeout_s is None:
+        return None
+    return ResponseCheck(spec.response_timeout_s, spec.response_min_strain)
 
 
 def _nolog(topic: str, msg: Mapping[str, Any]) -> None:
@@ -105,6 +114,7 @@ class ControlLoop:
                 self.bank.replace(i, a.model_json, a.settings_json, a.preset)
             self.bank.set_mode(i, a.mode)
         self.specs = list(actuators)
+        self.verify = [_response_check(a) for a in actuators]
         self.limits = [limits(a, self.stale_after_s) for a in actuators]
         self.modes = [self.bank.mode(i) for i in range(len(names))]
         self.state = {n: ActuatorState(n) for n in names}
@@ -202,6 +212,7 @@ class ControlLoop:
             self.bank.set_mode(i, self.modes[i])
         self.specs[i] = spec
         self.limits[i] = lim
+        self.verify[i] = _response_check(spec)
         return rebuild
 
     def latch(self, name: str, code: str, detail: str) -> None:
@@ -209,6 +220,14 @@ class ControlLoop:
         the latches saved before a restart)."""
         self.latches[name] = Latch(code, detail, self.t_last, time.time())
         self.latch_changes += 1
+
+    def _verify(self, i: int, strain: float, out: Mapping[str, Any]) -> Refusal:
+        """The heater check of a driven period ("none" while the wire responds)."""
+        check = self.verify[i]
+        if check is None:
+            return "none", ""
+        pred = float(out["strain_pred_offline"][i])
+        return check.update(self.t_last, strain, pred) or ("none", "")
 
     def _latches(self, name: str, fault: str) -> bool:
         """Whether `fault` latches on `name` now (see `armed`)."""
@@ -240,6 +259,9 @@ class ControlLoop:
         self.set_open_loop(name, math.nan)
         del self.latches[name]
         self.armed.discard(name)
+        check = self.verify[i]
+        if check is not None:
+            check.reset()
         self.latch_changes += 1
         return None
 
@@ -448,6 +470,10 @@ class ControlLoop:
         fault, detail = self._fault(i, out, why, idle)
         if not self._write_ok:  # what the driver does now is unknown: say so per actuator
             fault, detail = "daq_error", self.daq_error
+        if fault == "none" and not idle and a is not None:
+            fault, detail = self._verify(i, a.strain, out)
+        elif (check := self.verify[i]) is not None:
+            check.reset()
         if fault == "none" and not idle:
             self.armed.add(name)
         latch = self.latches.get(name)

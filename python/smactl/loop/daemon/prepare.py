@@ -89,6 +89,8 @@ def prepare(config: Config) -> list[PreparedActuator]:
             stale_after_s=act.stale_timeout_s,
             frozen_after_s=act.frozen_timeout_s,
             resistance_band_ohm=act.resistance_band(),
+            response_timeout_s=act.response_timeout_s,
+            response_min_strain=act.response_min_strain,
         )
         out.append(PreparedActuator(spec, raw, source))
     if problems:

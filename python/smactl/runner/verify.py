@@ -1,0 +1,58 @@
+"""Heater verification (issue 17, must 3), in the spirit of Klipper's `verify_heater`: where the
+model expects the wire to respond, it must.
+
+While an actuator is driven, the offline model's prediction (`strain_pred_offline`, never
+adapted to the measurements, so a wire that stopped responding cannot drag it along) is
+compared with the measured strain from the start of a window. Once the model expects a change
+of at least `min_strain` and the measurement has moved less than `RESPONSE_FRACTION` of it for
+longer than `timeout_s`, the wire is not responding: an open heater, a loose sensor, a driver
+that does not drive. A measured response starts a new window.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+#: The share of the expected change the measurement must show to count as a response.
+RESPONSE_FRACTION = 0.25
+
+
+@dataclass
+class ResponseCheck:
+    """One actuator's window; `update` every driven period, `reset` when it is not driven."""
+
+    timeout_s: float
+    min_strain: float
+    _pred0: float = math.nan
+    _meas0: float = math.nan
+    _since: float = math.nan
+
+    def reset(self) -> None:
+        """Forget the window (idle, faulted, cleared)."""
+        self._pred0 = self._meas0 = self._since = math.nan
+
+    def update(self, t: float, measured: float, predicted: float) -> tuple[str, str] | None:
+        """This period's measured and predicted strain at loop time `t`; the refusal
+        (`no_response`, detail) once the expected response has been missing too long."""
+        if not (math.isfinite(measured) and math.isfinite(predicted)):
+            return None
+        if not math.isfinite(self._pred0):
+            self._pred0, self._meas0 = predicted, measured
+            return None
+        expected = abs(predicted - self._pred0)
+        seen = abs(measured - self._meas0)
+        if expected < self.min_strain:
+            return None
+        if seen >= RESPONSE_FRACTION * expected:  # it responds: judge the next change afresh
+            self._pred0, self._meas0, self._since = predicted, measured, math.nan
+            return None
+        if not math.isfinite(self._since):
+            self._since = t
+        if t - self._since <= self.timeout_s:
+            return None
+        return "no_response", (
+            f"the model expects a strain change of {expected:.4f} and {seen:.4f} was measured "
+            f"in {t - self._since:.2f} s (limit {self.timeout_s:g} s): an open heater, a loose "
+            "sensor?"
+        )
