@@ -12,9 +12,11 @@ core adds `over_temperature`, `solve_failed` and `invalid_command`. Each change 
 period. A failed `command()` is answered by commanding zero again, and every actuator shows
 `daq_error` for the period (its output is not known); the event says whether the zero went
 out. With a clock (the daemon), `read()` and `command()` are timed: longer than half a period
-is a `daq_slow` event, longer than the shortest staleness limit a DAQ failure. An actuator
-without a reference (strain setpoint nan in `mpc`/`pid`, open-loop current nan in `open-loop`)
-is *idle*: zero current, no fault.
+is a `daq_slow` event, longer than the shortest staleness limit a DAQ failure. The heater
+checks add `resistance_out_of_band` (`checks`) and `no_response` (`verify`); `hold_safe` holds
+every actuator (`log_failed`). With `latching` (the daemon) a fault of an actuator once driven
+stays until `clear` (`latch`). An actuator without a reference (strain setpoint nan in
+`mpc`/`pid`, open-loop current nan in `open-loop`) is *idle*: zero current, no fault.
 """
 
 from __future__ import annotations
