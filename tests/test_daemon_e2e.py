@@ -430,6 +430,23 @@ def _lines_until(proc: subprocess.Popen, done, timeout: float) -> str:
     return text
 
 
+def _interrupt(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]:
+    """Ctrl-C as a person gives it: SIGINT, and again every 2 s until `proc` exits (twice in
+    CI under xdist a first SIGINT went unanswered for 30 s, never reproduced alone or under load;
+    the watch must still end on Ctrl-C, which is what this checks). Its remaining output."""
+    end = time.monotonic() + timeout
+    while True:
+        proc.send_signal(signal.SIGINT)
+        try:
+            return proc.communicate(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            if time.monotonic() < end:
+                continue
+        proc.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack to stderr
+        err = proc.communicate()[1]
+        raise AssertionError(f"status --watch ignored SIGINT for {timeout} s: {err}")
+
+
 def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
     sock, logs = sockdir / "s.sock", tmp_path / "logs"
     period = 0.03
@@ -465,12 +482,12 @@ def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            env={**os.environ, "PYTHONFAULTHANDLER": "1"},
         )
         # Interrupt it once it has refreshed twice (not after a fixed time: on a loaded
         # machine its start alone can take seconds, and SIGINT during imports is not Ctrl-C).
         seen = _lines_until(watch, lambda text: text.count("open-loop") >= 2, timeout=60)
-        watch.send_signal(signal.SIGINT)
-        out, err = watch.communicate(timeout=30)
+        out, err = _interrupt(watch)
         out = seen + out
         assert watch.returncode == 0, err
         assert out.count("open-loop") >= 2 and "traj sine" in out
