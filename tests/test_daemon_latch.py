@@ -1,8 +1,8 @@
 """Latched faults in the daemon (issue 17, must 2 / hole 14), end to end: a real daemon process on
-a hardware-like backend (`broken_daq:Switchable`, the simulated wire in real time whose readings
-freeze on request), the real CLI and socket. A fault stays latched when its cause goes, survives
-a `kill -9`, is cleared only by `smactl clear` (refused while the cause is there; logged with
-the peer's uid and the reason), and self-clearing faults are refused on hardware."""
+a hardware-like backend (the fault backend around the simulated wire in real time, its readings
+stale while a file exists), the real CLI and socket. A fault stays latched when its cause goes,
+survives a `kill -9`, is cleared only by `smactl clear` (refused while the cause is there; logged
+with the peer's uid and the reason), and self-clearing faults are refused on hardware."""
 
 from __future__ import annotations
 
@@ -26,8 +26,12 @@ def _config(tmp_path: Path, sock: Path, model_file: Path, **daemon: Any) -> Path
         tmp_path / "c.toml",
         socket_path=sock,
         log_dir=tmp_path / "logs",
-        backend="broken_daq:Switchable",
-        options={"control_dir": str(ctl), "default": {"preset": "flexinol_90c_thin"}},
+        backend="fault",
+        options={
+            "inner": "sim",
+            "inner_options": {"realtime": True, "default": {"preset": "flexinol_90c_thin"}},
+            "faults": [{"kind": "stale", "while_exists": str(ctl / "stale")}],
+        },
         actuators=[sim_actuator(model_file, mode="pid", setpoint=0.03)],
         period_s=PERIOD,
         state_dir=tmp_path / "state",

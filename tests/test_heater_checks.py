@@ -26,7 +26,7 @@ def test_a_resistance_out_of_its_band_is_refused_and_latches(ohm: float) -> None
     good = periods(loop, 30)[-1]
     r = _resistance(good)
     assert good["fault"] == "none" and 0.5 <= r <= 10.0
-    daq.volts_scale = ohm / r
+    daq.begin("resistance", value=ohm / r)
     out = periods(loop, 10)
     assert out[0]["fault"] == "resistance_out_of_band" and out[0]["command_a"] == 0.0
     assert all(o["fault"] == "resistance_out_of_band" and o["command_a"] == 0.0 for o in out)
@@ -37,7 +37,7 @@ def test_a_resistance_out_of_its_band_is_refused_and_latches(ohm: float) -> None
 def test_without_a_band_nothing_is_checked() -> None:
     loop, daq, _ = broken_loop()
     periods(loop, 30)
-    daq.volts_scale = 3.0
+    daq.begin("resistance", value=3.0)
     assert all(o["fault"] != "resistance_out_of_band" for o in periods(loop, 5))
 
 
@@ -85,7 +85,7 @@ def test_a_responding_wire_passes_the_heater_check() -> None:
 def test_an_open_heater_is_no_response_and_latches() -> None:
     loop, daq, events = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
     _steps(loop, [0.01], 200)
-    daq.open_heater = True  # commands taken, no current flows: the wire stays put
+    daq.begin("open_heater")  # commands taken, no current flows: the wire stays put
     out = _steps(loop, [0.035], 600)
     faulted = [i for i, o in enumerate(out) if o["fault"] == "no_response"]
     assert faulted, "the open heater was never noticed"
@@ -94,7 +94,7 @@ def test_an_open_heater_is_no_response_and_latches() -> None:
     assert all(o["fault"] == "no_response" and o["command_a"] == 0.0 for o in out[first + 1 :])
     (e,) = [e for e in events if e["code"] == "no_response"]
     assert "expects a strain change" in e["message"] and "open heater" in e["message"]
-    daq.open_heater = False
+    daq.end("open_heater")
     assert loop.clear("w") is None  # a person fixed it: the check starts afresh
     assert all(o["fault"] == "none" for o in _steps(loop, [0.03, 0.015], 300))
 
@@ -102,5 +102,5 @@ def test_an_open_heater_is_no_response_and_latches() -> None:
 def test_the_heater_check_is_off_unless_asked_for() -> None:
     loop, daq, _ = broken_loop(latching=True)
     _steps(loop, [0.01], 100)
-    daq.open_heater = True
+    daq.begin("open_heater")
     assert all(o["fault"] == "none" for o in _steps(loop, [0.035], 300))

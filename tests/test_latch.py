@@ -10,7 +10,8 @@ from typing import Any
 
 import pytest
 
-from broken_daq import STALE, TS, Broken, broken_loop, periods
+from broken_daq import STALE, TS, broken_loop, periods
+from smactl.daq.fault import FaultBackend
 from smactl.runner import ControlLoop
 from smactl.runner.latch import Latch
 
@@ -18,13 +19,13 @@ from smactl.runner.latch import Latch
 FROZEN = 3 * round(STALE / TS)
 
 
-def _stale_then_fine(**loop: Any) -> tuple[ControlLoop, Broken, list[dict[str, Any]]]:
+def _stale_then_fine(**loop: Any) -> tuple[ControlLoop, FaultBackend, list[dict[str, Any]]]:
     """Thirty good periods, a frozen DAQ past the staleness limit, then good readings again."""
     loop_, daq, events = broken_loop(**loop)
     assert periods(loop_, 30)[-1]["fault"] == "none"
-    daq.repeat = True
+    daq.begin("stale")
     periods(loop_, FROZEN)
-    daq.repeat = False
+    daq.end("stale")
     return loop_, daq, events
 
 
@@ -55,7 +56,7 @@ def test_clear_restarts_idle_then_controls_again() -> None:
 def test_clear_is_refused_while_the_cause_is_present() -> None:
     loop, daq, _ = broken_loop(latching=True)
     periods(loop, 30)
-    daq.repeat = True
+    daq.begin("stale")
     periods(loop, FROZEN)
     why = loop.clear("w")
     assert why is not None and "cause is still present: sensor_stale" in why
@@ -116,12 +117,12 @@ def test_an_actuator_never_driven_does_not_latch() -> None:
     loop, daq, _ = broken_loop(latching=True)
     loop.set_setpoint("w", math.nan)  # idle
     periods(loop, 3)
-    daq.repeat = True
+    daq.begin("stale")
     assert periods(loop, FROZEN)[-1]["fault"] == "sensor_stale"
-    daq.repeat = False
+    daq.end("stale")
     assert periods(loop, 3)[-1]["fault"] == "none" and not loop.latches
     loop.set_setpoint("w", 0.03)
     periods(loop, 5)
-    daq.repeat = True
+    daq.begin("stale")
     periods(loop, FROZEN)
     assert loop.latches["w"].code == "sensor_stale"  # driven once: now it latches

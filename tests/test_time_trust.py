@@ -24,7 +24,7 @@ def test_a_repeated_sample_is_stale_on_the_loops_clock() -> None:
     # the current up towards its limit (0.48 A in 100 of 100 periods).
     loop, daq, events = broken_loop()
     assert periods(loop, 50)[-1]["fault"] == "none"
-    daq.repeat = True
+    daq.begin("stale")
     out = periods(loop, 100)
     # The first period within the limit may still use it; beyond STALE it is refused.
     faulted = [i for i, o in enumerate(out) if o["fault"] == "sensor_stale"]
@@ -37,7 +37,7 @@ def test_a_repeated_sample_is_stale_on_the_loops_clock() -> None:
 def test_a_clock_running_backwards_is_refused() -> None:
     loop, daq, events = broken_loop()
     periods(loop, 20)
-    daq.back_s = 1.0
+    daq.begin("clock_back", jump_s=1.0)
     out = periods(loop, 1)[0]
     assert out["fault"] == "sensor_clock_backwards" and out["command_a"] == 0.0
     assert any(
@@ -48,7 +48,7 @@ def test_a_clock_running_backwards_is_refused() -> None:
 def test_a_frozen_sensor_is_refused_when_asked_for() -> None:
     loop, daq, _ = broken_loop({"frozen_after_s": 0.1})
     periods(loop, 20)
-    daq.frozen = True  # the time moves on, the values do not
+    daq.begin("frozen")  # the time moves on, the values do not
     out = periods(loop, 30)
     faulted = [i for i, o in enumerate(out) if o["fault"] == "sensor_frozen"]
     assert faulted and faulted[0] <= round(0.1 / TS) + 1
@@ -58,33 +58,34 @@ def test_a_frozen_sensor_is_refused_when_asked_for() -> None:
 def test_frozen_is_not_checked_unless_asked_for() -> None:
     loop, daq, _ = broken_loop()
     periods(loop, 20)
-    daq.frozen = True
+    daq.begin("frozen")
     assert all(o["fault"] == "none" for o in periods(loop, 30))
 
 
 def test_a_slow_read_is_an_event_then_a_fault() -> None:
     loop, daq, events = broken_loop()
     periods(loop, 10)
-    daq.slow_s = 0.6 * TS  # slow, within the limit
+    daq.begin("slow_read", delay_s=0.6 * TS)  # slow, within the limit
     out = periods(loop, 5)
     assert [e["code"] for e in events].count("daq_slow") == 1  # one event per slow spell
     assert all(o["fault"] == "none" for o in out)
-    daq.slow_s = 0.2  # the hole: a read blocking 200 ms went unnoticed
+    daq.end("slow_read")
+    daq.begin("slow_read", delay_s=0.2)  # the hole: a read blocking 200 ms went unnoticed
     out = periods(loop, 3)
     assert all(o["fault"] == "daq_error" and o["command_a"] == 0.0 for o in out)
     assert any(e["code"] == "daq_error" and "took 0.200 s" in e["message"] for e in events)
-    daq.slow_s = 0.0
+    daq.end("slow_read")
     assert periods(loop, 3)[-1]["fault"] == "none"
 
 
 def test_a_failed_command_is_a_fault_and_zero_goes_out_again() -> None:
     loop, daq, events = broken_loop()
     periods(loop, 30)
-    daq.fail_command = True
+    daq.begin("command_error")
     out = periods(loop, 1)[0]
     # The hole: logged "every actuator at zero current" with the fault left at none.
     assert out["fault"] == "daq_error"
-    assert daq.commands[-1] == {"w": 0.0}
+    assert abs(daq.inner.read().actuators["w"].current_a) < 3e-3  # the zero went out
     (e,) = [e for e in events if e["code"] == "daq_error" and not e["actuator"]]
     assert "command failed" in e["message"] and "zero current commanded again" in e["message"]
 
@@ -92,7 +93,7 @@ def test_a_failed_command_is_a_fault_and_zero_goes_out_again() -> None:
 def test_a_failed_zero_says_the_driver_may_still_drive() -> None:
     loop, daq, events = broken_loop()
     periods(loop, 30)
-    daq.fail_command = daq.fail_zero = True
+    daq.begin("command_error", fail_zero=True)
     assert periods(loop, 1)[0]["fault"] == "daq_error"
     (e,) = [e for e in events if e["code"] == "daq_error" and not e["actuator"]]
     assert (

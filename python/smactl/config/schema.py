@@ -58,7 +58,7 @@ MAX_EXPERIMENT_CHARS = 256
 #: Names of actuators and sensors: they become MCAP topic segments (`/sma/NAME/state`).
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: Backend names built into smactl; anything else must be `module:Class`.
-BUILTIN_BACKENDS = ("sim", "can", "replay")
+BUILTIN_BACKENDS = ("sim", "can", "replay", "fault")
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][\w.]*$")
 
 Mode = Literal["mpc", "pid", "open-loop"]
@@ -223,7 +223,8 @@ class DaqConfig(_Section):
     backend: String = Field(
         "sim",
         description='"sim" (the simulated plant), "can" (python-can + the shipped DBC), '
-        '"replay" (an MCAP log as the source) or "module:Class" (your own DaqBackend).',
+        '"replay" (an MCAP log as the source), "fault" (another backend broken on a schedule: '
+        'docs/plugins.md) or "module:Class" (your own DaqBackend).',
     )
     options: dict[str, Any] = Field(
         default_factory=dict,
@@ -243,13 +244,26 @@ class DaqConfig(_Section):
     @field_validator("options")
     @classmethod
     def _relative_files(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
-        """The built-in backends' file options (`log` of replay, `dbc` of can), when relative,
-        are relative to the config file's folder, like every other path in the file."""
-        key = _FILE_OPTIONS.get(info.data.get("backend", ""))
-        v = value.get(key) if key else None
-        if key and isinstance(v, str) and v and not _expand(Path(v)).is_absolute():
-            return {**value, key: str(_resolve(Path(v), info))}
-        return value
+        """The built-in backends' file options (`log` of replay, `dbc` of can, and theirs
+        inside a fault backend's `inner_options`), when relative, are relative to the config
+        file's folder, like every other path in the file."""
+        return _relative_files(info.data.get("backend", ""), value, info)
+
+
+def _relative_files(backend: Any, options: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+    """`options` of `backend` with its file option resolved (see `DaqConfig.options`)."""
+    inner = options.get("inner", "sim")
+    if (
+        backend == "fault"
+        and isinstance(inner, str)
+        and isinstance(options.get("inner_options"), dict)
+    ):
+        return {**options, "inner_options": _relative_files(inner, options["inner_options"], info)}
+    key = _FILE_OPTIONS.get(backend) if isinstance(backend, str) else None
+    v = options.get(key) if key else None
+    if key and isinstance(v, str) and v and not _expand(Path(v)).is_absolute():
+        return {**options, key: str(_resolve(Path(v), info))}
+    return options
 
 
 def _check_name(value: str) -> str:

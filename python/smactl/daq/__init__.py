@@ -2,7 +2,8 @@
 
 - `base`: the interface (`DaqBackend`, `Sample`, ...), the stable module for plugin authors.
 - `sim` (the simulated wire, with `shaft`, the simulated sensorized shaft its bridges read),
-  `can` (python-can + cantools, with `emulator`, a simulated CAN bus), `replay` (an MCAP log).
+  `can` (python-can + cantools, with `emulator`, a simulated CAN bus), `replay` (an MCAP log),
+  `fault` (any of them broken on a schedule, the way real DAQs break).
 - `plugins`: backends by name (built-in or a user's `module:Class`), their `[daq.options]`
   and the backend's part of `smactl config check`.
 

@@ -31,6 +31,7 @@ BUILTIN: dict[str, str] = {
     "sim": "smactl.daq.sim:SimBackend",
     "can": "smactl.daq.can:CanBackend",
     "replay": "smactl.daq.replay:ReplayBackend",
+    "fault": "smactl.daq.fault:FaultBackend",
 }
 #: What `DaqBackend` requires, with the number of positional arguments each method takes
 #: (besides self) when called by the daemon.

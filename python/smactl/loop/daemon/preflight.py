@@ -15,11 +15,14 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from smactl.config.problems import Problem
 from smactl.config.schema import Config
 from smactl.daq.base import DaqError
+from smactl.daq.fault import innermost
 from smactl.daq.plugins import BUILTIN, PluginError, create_backend
 from smactl.loop.control.protocol import ControlError
 
@@ -35,11 +38,12 @@ def system_problems(config: Config) -> list[Problem]:
     assert daemon.log_dir is not None and daemon.socket is not None
     problems = [p for p in (log_dir_problem(daemon.log_dir),) if p is not None]
     problems += socket_problems(daemon.socket)
-    if config.daq.backend in BUILTIN:
+    name, options, key = innermost(config.daq.backend, config.daq.options)
+    if name in BUILTIN:  # smactl's own all the way in (fault backends around a built-in one)
         backend = builtin_backend_problems(config)
         problems += backend
-        if config.daq.backend == "can" and not backend:
-            problems += can_bus_problems(config)
+        if name == "can" and not backend:
+            problems += can_bus_problems(options, key)
     return problems
 
 
@@ -92,14 +96,15 @@ def _socket_dir_reason(d: Path) -> str | None:
     return writable_dir(d)
 
 
-def can_bus_problems(config: Config) -> list[Problem]:
-    """`daq.options` of the `can` backend: its bus opens (and is shut down at once)."""
+def can_bus_problems(options: Mapping[str, Any], key: str = "daq.options") -> list[Problem]:
+    """The `can` backend's `options` (at `key` in the config): its bus opens (and is shut down
+    at once)."""
     from smactl.daq.can import probe_bus  # python-can is imported only for a can config
 
     try:
-        probe_bus(config.daq.options)
+        probe_bus(options)
     except DaqError as err:
-        return [Problem("daq.options", dict(config.daq.options), str(err))]
+        return [Problem(key, dict(options), str(err))]
     return []
 
 
