@@ -104,3 +104,40 @@ def test_the_heater_check_is_off_unless_asked_for() -> None:
     _steps(loop, [0.01], 100)
     daq.begin("open_heater")
     assert all(o["fault"] == "none" for o in _steps(loop, [0.035], 300))
+
+
+@pytest.mark.parametrize("band", [None, (0.5, 10.0)])
+def test_a_wild_resistance_reading_never_reaches_the_temperature_estimate(
+    band: tuple[float, float] | None,
+) -> None:
+    # The hole: one reading of V/I = 2e10 ohm (a broken voltage channel) was given to the
+    # thermal model, band or no band: the estimate went to -1e157 C for good, `clear` was
+    # accepted, and the PID drove the wire with the over-temperature cut gone.
+    loop, daq, events = broken_loop({"resistance_band_ohm": band}, latching=True)
+    loop.set_mode("w", "pid")
+    periods(loop, 100)
+    daq.begin("resistance", value=1e10)
+    out = periods(loop, 3)
+    assert all(o["fault"] == "resistance_out_of_band" and o["command_a"] == 0.0 for o in out)
+    assert out[0]["resistance_ohm"] is None or math.isnan(out[0]["resistance_ohm"])  # not used
+    (e,) = [e for e in events if e["code"] == "resistance_out_of_band"]
+    if band is None:  # the plausible band around the model's 2 ohm
+        assert "outside [0.2, 20] ohm; unset: 0.1 to 10 times the model's 2 ohm" in e["message"]
+    daq.end("resistance")
+    periods(loop, 10)
+    assert loop.clear("w") is None
+    loop.set_setpoint("w", 0.03)
+    out = periods(loop, 300)
+    assert all(20.0 < o["temperature_c"] < 150.0 for o in out), out[-1]["temperature_c"]
+    assert all(o["fault"] == "none" for o in out)
+
+
+def test_a_wire_at_zero_current_is_never_judged_by_its_noise() -> None:
+    # At zero current the simulated wire measures 0.5 mA RMS of noise: V/I of noise over noise
+    # (-0.4 ohm, 50 ohm) was taken for a measurement and refused, now and then, idle or not.
+    loop, _, events = broken_loop({"resistance_band_ohm": (0.5, 10.0)}, latching=True)
+    loop.set_mode("w", "open-loop")
+    loop.set_open_loop("w", 0.0)  # driven (a reference), at zero current
+    out = periods(loop, 2000)
+    assert all(o["fault"] == "none" for o in out), {o["fault"] for o in out}
+    assert not any(e["code"] == "resistance_out_of_band" for e in events)

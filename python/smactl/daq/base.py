@@ -17,6 +17,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
+#: A measured current at or below this (A) is not divided by: at zero current V/I is the
+#: measurement's noise over its noise (the simulated wire's 0.5 mA RMS gave -0.4 ohm), and
+#: every wire smactl drives carries more (the thesis's lowest current is 150 mA).
+MIN_DIVISOR_CURRENT_A = 0.01
+
 
 class DaqError(RuntimeError):
     """The DAQ failed as a whole (bus down, device gone); every actuator goes to a safe state."""
@@ -39,9 +44,10 @@ class ActuatorSample:
 
     @property
     def resistance_ohm(self) -> float:
-        """V/I when both are measured and the current is large enough to divide by, else nan."""
+        """V/I when both are measured and the current is large enough to divide by (above
+        `MIN_DIVISOR_CURRENT_A`), else nan."""
         v, i = self.voltage_v, self.current_a
-        if math.isfinite(v) and math.isfinite(i) and i > 1e-3:
+        if math.isfinite(v) and math.isfinite(i) and i > MIN_DIVISOR_CURRENT_A:
             return v / i
         return math.nan
 

@@ -13,7 +13,9 @@ bit-identical values for longer than `frozen_after_s` on a channel whose noise m
 implausible are refused too (`sensor_frozen`; off by default, since quantised channels repeat).
 
 Heater check: where the DAQ measures the wire's voltage and current, a resistance V/I outside the
-configured band is refused (`resistance_out_of_band`: an open or shorted wire, a loose lead).
+configured band is refused (`resistance_out_of_band`: an open or shorted wire, a loose lead);
+without a configured band, one outside a tenth to ten times the model's is (an implausible
+measurement must not reach the thermal estimate).
 """
 
 from __future__ import annotations
@@ -31,6 +33,12 @@ PREVIEW_MAX = _core.CONTROLLER_PREVIEW_MAX
 
 #: A refusal: the fault code and its detail.
 Refusal = tuple[str, str]
+
+#: Without a configured band, a measured resistance V/I must lie within this factor of the
+#: model's, either way: wider than any mismatch of a wire and its model, narrower than a broken
+#: measurement (one reading of 2e10 ohm sent the temperature estimate to -1e157 C for good, and
+#: with it the over-temperature cut).
+PLAUSIBLE_RESISTANCE_FACTOR = 10.0
 
 
 @dataclass
@@ -84,13 +92,23 @@ class Limits:
     #: How many future setpoints the MPC uses (its N2, at most `PREVIEW_MAX`).
     preview_len: int
     frozen_after_s: float | None = None
-    resistance_band_ohm: tuple[float, float] | None = None
+    #: The band the measured V/I must lie in: the configured one, else the plausible one
+    #: around the model's resistance (`PLAUSIBLE_RESISTANCE_FACTOR`).
+    resistance_band_ohm: tuple[float, float] = (0.0, math.inf)
+    #: Where the band comes from, for the refusal's detail ("": configured).
+    resistance_band_note: str = ""
 
 
 def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
     """The limits of `spec` (its controller settings; `default_stale` if it names none)."""
     s = json.loads(_core.controller_settings(spec.preset, spec.settings_json))
     stale = spec.stale_after_s if spec.stale_after_s is not None else default_stale
+    band, note = spec.resistance_band_ohm, ""
+    if band is None:
+        r = _core.Model.from_json(spec.model_json).thermal.resistance_ohm
+        k = PLAUSIBLE_RESISTANCE_FACTOR
+        band = (r / k, r * k)
+        note = f"; unset: {1 / k:g} to {k:g} times the model's {r:g} ohm"
     return Limits(
         stale,
         s["strain_valid_min"],
@@ -98,7 +116,8 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
         s["temperature_limit_c"],
         min(int(s["mpc"]["n2"]), PREVIEW_MAX),
         spec.frozen_after_s,
-        spec.resistance_band_ohm,
+        band,
+        note,
     )
 
 
@@ -169,7 +188,7 @@ def check_reading(
             f"strain {a.strain:g} outside the valid range "
             f"[{lim.strain_valid_min:g}, {lim.strain_valid_max:g}]"
         )
-    band = _resistance_refusal(a.resistance_ohm, lim.resistance_band_ohm)
+    band = _resistance_refusal(a.resistance_ohm, lim)
     if band is not None:
         return band
     frozen = seen.frozen_for(now)
@@ -180,11 +199,12 @@ def check_reading(
     return None
 
 
-def _resistance_refusal(r: float, band: tuple[float, float] | None) -> Refusal | None:
+def _resistance_refusal(r: float, lim: Limits) -> Refusal | None:
     """A measured resistance outside its band (not measured, nan: nothing to judge)."""
-    if band is None or not math.isfinite(r) or band[0] <= r <= band[1]:
+    low, high = lim.resistance_band_ohm
+    if math.isnan(r) or low <= r <= high:
         return None
     return "resistance_out_of_band", (
-        f"measured resistance {r:.3f} ohm outside [{band[0]:g}, {band[1]:g}] ohm "
-        "(an open or shorted wire, a loose lead?)"
+        f"measured resistance {r:.4g} ohm outside [{low:g}, {high:g}] ohm"
+        f"{lim.resistance_band_note} (an open or shorted wire, a loose lead?)"
     )

@@ -411,6 +411,8 @@ class ControlLoop:
                 strain[i], res[i] = a.strain, a.resistance_ohm
             why[i] = self._check(i, a, t_now)
             valid[i] = why[i] is None
+            if not valid[i]:  # a refused reading's V/I must not reach the thermal estimate
+                res[i] = np.nan
         setp = np.array([self.state[nm].setpoint for nm in self.names])
         open_loop = np.array([self.state[nm].open_loop_a for nm in self.names])
         idle = [self.idle(nm) for nm in self.names]
@@ -430,7 +432,11 @@ class ControlLoop:
         self._daq_state()
         results = {}
         for i, name in enumerate(self.names):
-            inputs: dict[str, Any] = {"valid": bool(valid[i]), "open_loop_a": float(open_loop[i])}
+            inputs: dict[str, Any] = {
+                "valid": bool(valid[i]),
+                "open_loop_a": float(open_loop[i]),
+                "resistance_ohm": float(res[i]),
+            }
             if previews[i]:
                 inputs["setpoint_preview"] = list(previews[i])
             results[name] = self._log_actuator(

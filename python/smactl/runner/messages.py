@@ -47,8 +47,8 @@ class MessagePlan:
         msg = {k: values[k] for k in self.given if k in values}
         for k, cast in self.outputs:
             msg[k] = cast(out[k][i])
-        for k in self.sampled:
-            msg[k] = getattr(a, k) if a is not None else math.nan
+        for k in self.sampled:  # what the loop says it passed on, else the sample's
+            msg[k] = values[k] if k in values else getattr(a, k) if a is not None else math.nan
         return msg
 
 
