@@ -45,6 +45,26 @@ def test_a_clock_running_backwards_is_refused() -> None:
     )
 
 
+def test_a_clock_jumping_ahead_is_refused() -> None:
+    # The hole: a backend clock stepping 1 s ahead (an NTP step on a wall-clock backend) went
+    # unnoticed, and a trajectory (followed on the backend's time) skipped a second at once.
+    loop, daq, events = broken_loop()
+    periods(loop, 20)
+    daq.begin("clock_jump", jump_s=1.0)
+    out = periods(loop, 3)
+    assert out[0]["fault"] == "sensor_clock_jump" and out[0]["command_a"] == 0.0
+    assert [o["fault"] for o in out[1:]] == ["none", "none"]  # consistent again: re-based
+    (e,) = [e for e in events if e["code"] == "sensor_clock_jump"]
+    assert "jumped 1 s ahead of the loop's clock (limit 0.03 s)" in e["message"]
+
+
+def test_a_clock_running_ahead_within_the_staleness_limit_is_not_a_fault() -> None:
+    loop, daq, _ = broken_loop()
+    periods(loop, 20)
+    daq.begin("clock_jump", jump_s=0.9 * STALE)
+    assert all(o["fault"] == "none" for o in periods(loop, 20))
+
+
 def test_a_frozen_sensor_is_refused_when_asked_for() -> None:
     loop, daq, _ = broken_loop({"frozen_after_s": 0.1})
     periods(loop, 20)

@@ -8,7 +8,9 @@ Time you can trust: a reading's age is judged on two clocks, and the larger coun
 backend's own (`t` of the sample against `t` of the reading); the other is the loop's clock
 (monotonic in the daemon), against when the loop last saw the reading *change*. A backend that
 returns the same sample again, or whose clock stalls, is stale on the loop's clock however
-fresh it says it is. A reading whose time goes back is refused (`sensor_clock_backwards`), and
+fresh it says it is. A reading whose time goes back is refused (`sensor_clock_backwards`), as is
+one whose time ran ahead of the loop's clock by more than the staleness limit since the previous
+reading (`sensor_clock_jump`: trajectories and the heater check run on the backend's time), and
 bit-identical values for longer than `frozen_after_s` on a channel whose noise makes repeats
 implausible are refused too (`sensor_frozen`; off by default, since quantised channels repeat).
 
@@ -138,17 +140,25 @@ class Freshness:
     same_since: float = math.nan
     raw: tuple[float, float, float] | None = None
 
-    def see(self, a: ActuatorSample, now: float) -> Refusal | None:
-        """Takes in this period's reading; a refusal if its time went back."""
+    def see(self, a: ActuatorSample, now: float, jump_limit: float) -> Refusal | None:
+        """Takes in this period's reading; a refusal if its time went back, or ran ahead of the
+        loop's clock by more than `jump_limit` since the previous new reading."""
         if math.isfinite(self.t) and a.t < self.t:
             back = self.t - a.t
             self.t = a.t  # re-based: readings moving on from here are new again
             return "sensor_clock_backwards", f"reading time went back {back:.6g} s"
         if not a.t == self.t:  # a new reading (or the first)
-            self.t, self.arrived = a.t, now
+            ahead = (a.t - self.t) - (now - self.arrived)
+            jumped = math.isfinite(ahead) and ahead > jump_limit
+            self.t, self.arrived = a.t, now  # re-based either way
             raw = _raw(a)
             if raw != self.raw:
                 self.raw, self.same_since = raw, now
+            if jumped:
+                return "sensor_clock_jump", (
+                    f"reading time jumped {ahead:.6g} s ahead of the loop's clock "
+                    f"(limit {jump_limit:g} s)"
+                )
         return None
 
     def age(self, now: float) -> float:
@@ -171,16 +181,17 @@ def check_reading(
     time (backend clock); `now`: the loop's clock; `seen`: this actuator's history."""
     if a is None or not math.isfinite(a.t):
         return "sensor_missing", "no reading from the DAQ"
-    back = seen.see(a, now)
+    # The loop's clock and the backend's may disagree by as much as a reading may be old.
+    clock = seen.see(a, now, lim.stale_after_s)
     # Old on the backend's own clock first: a reading older than allowed is stale even when it
     # is also older than the one before.
     age = t_now - a.t
-    if back is None and age <= lim.stale_after_s:
+    if clock is None and age <= lim.stale_after_s:
         age = max(age, seen.age(now))
     if not age <= lim.stale_after_s:
         return "sensor_stale", f"last reading {age:.3f} s old (limit {lim.stale_after_s:g} s)"
-    if back is not None:
-        return back
+    if clock is not None:
+        return clock
     if not math.isfinite(a.strain):
         return "sensor_non_finite", f"strain reads {a.strain}"
     if not lim.strain_valid_min <= a.strain <= lim.strain_valid_max:

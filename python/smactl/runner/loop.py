@@ -6,17 +6,18 @@ Safety floor (SPEC section 7), per actuator: a reading refused by `checks` (miss
 either clock, from a clock that went back, frozen, non-finite, outside the controller's valid
 strain range) or a DAQ that failed puts the actuator at zero current in every mode (open loop
 included) with a fault code saying why (`daq_error`, `sensor_missing`, `sensor_stale`,
-`sensor_clock_backwards`, `sensor_frozen`, `sensor_non_finite`, `sensor_out_of_range`); the
-core adds `over_temperature`, `solve_failed` and `invalid_command`. Each change of fault is one
-`/events` message; a DAQ failure is one event when it starts and one when it ends, not one per
-period. A failed `command()` is answered by commanding zero again, and every actuator shows
-`daq_error` for the period (its output is not known); the event says whether the zero went
-out. With a clock (the daemon), `read()` and `command()` are timed: longer than half a period
-is a `daq_slow` event, longer than the shortest staleness limit a DAQ failure. The heater
-checks add `resistance_out_of_band` (`checks`) and `no_response` (`verify`); `hold_safe` holds
-every actuator (`log_failed`). With `latching` (the daemon) a fault of an actuator once driven
-stays until `clear` (`latch`). An actuator without a reference (strain setpoint nan in
-`mpc`/`pid`, open-loop current nan in `open-loop`) is *idle*: zero current, no fault.
+`sensor_clock_backwards`, `sensor_clock_jump`, `sensor_frozen`, `sensor_non_finite`,
+`sensor_out_of_range`); the core adds `over_temperature`, `solve_failed` and `invalid_command`.
+Each change of fault is one `/events` message; a DAQ failure is one event when it starts and one
+when it ends, not one per period. A failed `command()` is answered by commanding zero again, and
+every actuator shows `daq_error` for the period (its output is not known); the event says
+whether the zero went out. With a clock (the daemon), `read()` and `command()` are timed: longer
+than half a period is a `daq_slow` event, longer than the shortest staleness limit a DAQ
+failure. The heater checks add `resistance_out_of_band` (`checks`) and `no_response` (`verify`);
+`hold_safe` holds every actuator (`log_failed`). With `latching` (the daemon) a fault of an
+actuator once driven stays until `clear` (`latch`). An actuator without a reference (strain
+setpoint nan in `mpc`/`pid`, open-loop current nan in `open-loop`) is *idle*: zero current, no
+fault.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ FAULT_CODES = (
     "sensor_missing",
     "sensor_stale",
     "sensor_clock_backwards",
+    "sensor_clock_jump",
     "sensor_frozen",
     "resistance_out_of_band",
     "no_response",
