@@ -18,12 +18,13 @@ MODEL = Path(__file__).parent.parent / "python" / "smactl" / "data" / "default_m
 
 
 def broken_loop(
-    spec: Mapping[str, Any] | None = None, **loop: Any
+    spec: Mapping[str, Any] | None = None, sim: Mapping[str, Any] | None = None, **loop: Any
 ) -> tuple[ControlLoop, FaultBackend, list[dict[str, Any]]]:
     """One actuator `w` (the package's model, MPC, stale after `STALE`, `spec` more of its
-    `ActuatorSpec`) on the simulated wire behind a fault backend, with the backend's clock and
-    `loop` more `ControlLoop` options, tracking 3 % strain; the events it logs."""
-    daq = FaultBackend("sim")
+    `ActuatorSpec`) on the simulated wire (`sim`: its options) behind a fault backend, with the
+    backend's clock and `loop` more `ControlLoop` options, tracking 3 % strain; the events it
+    logs."""
+    daq = FaultBackend("sim", sim)
     daq.open(["w"])
     events: list[dict[str, Any]] = []
 

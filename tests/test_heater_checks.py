@@ -71,12 +71,15 @@ def _steps(loop: ControlLoop, levels: list[float], each: int) -> list[dict[str, 
 
 #: The simulated wire lags the package's model by up to about 2.5 s after a step (its thermal
 #: time constant is not the model's): a timeout of a few time constants, as docs/daemon.md says.
-TIMEOUT_S = 3.0
+#: 3 s passed the steps below on the wire's seed 0 only (a false no_response on seeds 1, 4 and 6
+#: of 0-8, before the cooling rule too); 4 s passes seeds 0-20.
+TIMEOUT_S = 4.0
 
 
-def test_a_responding_wire_passes_the_heater_check() -> None:
+@pytest.mark.parametrize("seed", [0, 1, 3, 4])
+def test_a_responding_wire_passes_the_heater_check(seed: int) -> None:
     # Steps up and down for 23 s with the check on: the model's expectation is met throughout.
-    loop, _, events = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
+    loop, _, events = broken_loop({"response_timeout_s": TIMEOUT_S}, {"seed": seed}, latching=True)
     out = _steps(loop, [0.01, 0.035, 0.015, 0.04, 0.02, 0.03, 0.01, 0.035], 300)
     assert all(o["fault"] == "none" for o in out), {o["fault"] for o in out}
     assert not any(e["code"] == "no_response" for e in events)
@@ -97,6 +100,21 @@ def test_an_open_heater_is_no_response_and_latches() -> None:
     daq.end("open_heater")
     assert loop.clear("w") is None  # a person fixed it: the check starts afresh
     assert all(o["fault"] == "none" for o in _steps(loop, [0.03, 0.015], 300))
+
+
+def test_an_open_heater_on_a_warm_wire_is_no_response() -> None:
+    # The hole: on a warm wire an open heater lets it cool, and the cooling counted as a
+    # response while the model expected the wire to contract: with the controller at its limit
+    # it went unnoticed for good (20 s seen). A wire being heated does not cool.
+    loop, daq, events = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
+    assert periods(loop, 1000)[-1]["strain"] < 0.03  # warm: contracted to its 3 %
+    daq.begin("open_heater")
+    out = _steps(loop, [0.015], 2000)  # told to contract further: the model expects heat
+    faulted = [i for i, o in enumerate(out) if o["fault"] == "no_response"]
+    assert faulted and faulted[0] * TS <= 2 * TIMEOUT_S, faulted[:1]
+    assert out[faulted[0]]["strain"] > 0.04  # it had cooled back
+    (e,) = [e for e in events if e["code"] == "no_response"]
+    assert "was measured" in e["message"]
 
 
 def test_the_heater_check_is_off_unless_asked_for() -> None:

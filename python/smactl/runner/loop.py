@@ -42,7 +42,7 @@ from smactl.runner.checks import (
 )
 from smactl.runner.latch import Latch
 from smactl.runner.messages import CONTROL, STATE
-from smactl.runner.verify import ResponseCheck
+from smactl.runner.verify import ResponseCheck, heating_direction
 
 #: Every fault code the loop reports (the core's and its own).
 FAULT_CODES = (
@@ -77,7 +77,8 @@ def _response_check(spec: ActuatorSpec) -> ResponseCheck | None:
     """The heater check `spec` asks for, or None."""
     if spec.response_timeout_s is None:
         return None
-    return ResponseCheck(spec.response_timeout_s, spec.response_min_strain)
+    heating = heating_direction(spec.model_json)
+    return ResponseCheck(spec.response_timeout_s, spec.response_min_strain, heating)
 
 
 def _nolog(topic: str, msg: Mapping[str, Any]) -> None:

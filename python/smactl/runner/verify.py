@@ -4,9 +4,10 @@ model expects the wire to respond, it must.
 While an actuator is driven, the offline model's prediction (`strain_pred_offline`, never
 adapted to the measurements, so a wire that stopped responding cannot drag it along) is
 compared with the measured strain from the start of a window. Once the model expects a change
-of at least `min_strain` and the measurement has moved less than `RESPONSE_FRACTION` of it for
-longer than `timeout_s`, the wire is not responding: an open heater, a loose sensor, a driver
-that does not drive. A measured response starts a new window.
+of at least `min_strain` and the measurement has moved less than `RESPONSE_FRACTION` of it (or
+the cooling way while the model expects the wire to heat) for longer than `timeout_s`, the wire
+is not responding: an open heater, a loose sensor, a driver that does not drive. A measured
+response starts a new window.
 """
 
 from __future__ import annotations
@@ -14,8 +15,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from smactl import _core
+
 #: The share of the expected change the measurement must show to count as a response.
 RESPONSE_FRACTION = 0.25
+
+
+def heating_direction(model_json: str) -> float:
+    """+1 if the model's strain grows as the wire heats, -1 if it shrinks (its major loop,
+    from ambient to 150 C above)."""
+    model = _core.Model.from_json(model_json)
+    ambient = model.thermal.ambient_c
+    npm = model.npm(ambient)
+    cold = npm.step(ambient)
+    return 1.0 if npm.step(ambient + 150.0) > cold else -1.0
 
 
 @dataclass
@@ -24,6 +37,8 @@ class ResponseCheck:
 
     timeout_s: float
     min_strain: float
+    #: The sign of the strain's change when the wire heats (the model's major loop).
+    heating: float = -1.0
     _pred0: float = math.nan
     _meas0: float = math.nan
     _since: float = math.nan
@@ -41,10 +56,15 @@ class ResponseCheck:
             self._pred0, self._meas0 = predicted, measured
             return None
         expected = abs(predicted - self._pred0)
-        seen = abs(measured - self._meas0)
+        moved = measured - self._meas0
+        seen = abs(moved)
         if expected < self.min_strain:
             return None
-        if seen >= RESPONSE_FRACTION * expected:  # it responds: judge the next change afresh
+        # A wire may lag the model (still moving from the last change), but one that is being
+        # heated does not cool: an open heater on a warm wire, whose cooling counted as a
+        # response, was never caught while the controller drove it at its limit.
+        cooling = moved * self.heating < 0.0 < (predicted - self._pred0) * self.heating
+        if seen >= RESPONSE_FRACTION * expected and not cooling:  # judge the next afresh
             self._pred0, self._meas0, self._since = predicted, measured, math.nan
             return None
         if not math.isfinite(self._since):
@@ -52,7 +72,7 @@ class ResponseCheck:
         if t - self._since <= self.timeout_s:
             return None
         return "no_response", (
-            f"the model expects a strain change of {expected:.4f} and {seen:.4f} was measured "
+            f"the model expects a strain change of {expected:.4f} and {moved:+.4f} was measured "
             f"in {t - self._since:.2f} s (limit {self.timeout_s:g} s): an open heater, a loose "
             "sensor?"
         )
