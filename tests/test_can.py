@@ -108,10 +108,10 @@ def test_closed_loop_with_emulator(emulator, bus_name):
         # the reading is the emulator's wire (to the frame's resolution and a period's lag)
         _, _, strain_now = emulator.state(0)
         assert left.strain == pytest.approx(strain_now, abs=2e-3)
-        # the hotter wire strains more, and the strain rose over the run
-        assert left.strain > right.strain
+        # the hotter wire contracts more (strain falls as it heats), and it fell over the run
+        assert left.strain < right.strain
         first = next(s for s in samples if math.isfinite(s.actuators["left"].strain))
-        assert left.strain > first.actuators["left"].strain + 1e-3
+        assert left.strain < first.actuators["left"].strain - 1e-3
         # bridges: four finite voltages at ~250 Hz, close to the emulator's levels
         bridge = [x for s in samples for x in s.sensors["shaft"]]
         assert 100 < len(bridge) <= 260  # 250 Hz for 1 s (fewer if this machine is loaded)

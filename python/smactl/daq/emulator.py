@@ -4,8 +4,9 @@ A thread that receives `SMA_Command` and `SMA_HostHeartbeat` frames and sends
 `SMA_Measurement`, `SMA_DeviceHeartbeat` and the `SMA_Bridge12/34` pairs, driving a simple
 first-order wire per channel: temperature `C dT/dt = i^2 R - G (T - T_a)` (the loss term of
 (2.18) with the Table 2.1 wire, without the h2 term), integrated exactly between ticks, and a
-smooth strain `eps_max * s((T - T_mid) / width)` (no hysteresis: this is a bus test fixture,
-not the plant). Like a real driver it switches every output off when the host heartbeat stops
+smooth strain `eps_max * s((T_mid - T) / width)` that falls as the wire heats and contracts, as
+the simulated wire's and every model's does (no hysteresis: this is a bus test fixture, not the
+plant). Like a real driver it switches every output off when the host heartbeat stops
 for its announced timeout.
 
 Fault injection for tests: `silent` (send nothing), `skip(n)` (lose the next n measurement
@@ -55,8 +56,8 @@ class WireParams:
         return self.ambient_c + current_a**2 * self.resistance_ohm / self.conductance_w_per_k
 
     def strain(self, temp_c: float) -> float:
-        """Strain (fraction) at a temperature."""
-        return self.strain_max / (1.0 + math.exp(-(temp_c - self.t_mid_c) / self.width_c))
+        """Strain (fraction) at a temperature: `strain_max` cold, towards 0 hot."""
+        return self.strain_max / (1.0 + math.exp((temp_c - self.t_mid_c) / self.width_c))
 
 
 @dataclass(slots=True)
