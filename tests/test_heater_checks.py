@@ -71,12 +71,13 @@ def _steps(loop: ControlLoop, levels: list[float], each: int) -> list[dict[str, 
 
 #: The simulated wire lags the package's model by up to about 2.5 s after a step (its thermal
 #: time constant is not the model's): a timeout of a few time constants, as docs/daemon.md says.
-#: 3 s passed the steps below on the wire's seed 0 only (a false no_response on seeds 1, 4 and 6
-#: of 0-8, before the cooling rule too); 4 s passes seeds 0-20.
-TIMEOUT_S = 4.0
+#: Judged on the controller's corrected estimate, 3 s passed the steps below on the wire's seed 0
+#: only (a false no_response on seeds 1, 4 and 6 of 0-8) and a cold start at 0.5 A false-fired on
+#: seeds 2, 3, 5 and 7 even at 8 s; on the current alone (`verify.HeatOnly`) seeds 0-11 pass both.
+TIMEOUT_S = 3.0
 
 
-@pytest.mark.parametrize("seed", [0, 1, 3, 4])
+@pytest.mark.parametrize("seed", [0, 1, 4, 6])
 def test_a_responding_wire_passes_the_heater_check(seed: int) -> None:
     # Steps up and down for 23 s with the check on: the model's expectation is met throughout.
     loop, _, events = broken_loop({"response_timeout_s": TIMEOUT_S}, {"seed": seed}, latching=True)
@@ -89,11 +90,18 @@ def test_an_open_heater_is_no_response_and_latches() -> None:
     loop, daq, events = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
     _steps(loop, [0.01], 200)
     daq.begin("open_heater")  # commands taken, no current flows: the wire stays put
-    out = _steps(loop, [0.035], 600)
+    loop.set_setpoint("w", 0.035)
+    out, expected = [], []
+    for _ in range(1000):
+        out.append(periods(loop, 1)[0])
+        expected.append(float(loop.expected[0]))  # what the check's model expects
     faulted = [i for i, o in enumerate(out) if o["fault"] == "no_response"]
     assert faulted, "the open heater was never noticed"
     first = faulted[0]
-    assert first * TS <= TIMEOUT_S  # the timeout counts from when the model expects a change
+    # The timeout counts from when the model expects a change (from the current alone; the
+    # check's window began at the start, a period's worth of change from here either way).
+    expects = next(i for i, e in enumerate(expected) if abs(e - expected[0]) >= 0.003)
+    assert first <= expects + round(TIMEOUT_S / TS) + 2, (first, expects)
     assert all(o["fault"] == "no_response" and o["command_a"] == 0.0 for o in out[first + 1 :])
     (e,) = [e for e in events if e["code"] == "no_response"]
     assert "expects a strain change" in e["message"] and "open heater" in e["message"]

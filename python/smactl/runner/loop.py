@@ -42,7 +42,7 @@ from smactl.runner.checks import (
 )
 from smactl.runner.latch import Latch
 from smactl.runner.messages import CONTROL, STATE
-from smactl.runner.verify import ResponseCheck, heating_direction
+from smactl.runner.verify import HeatOnly, ResponseCheck, heating_direction
 
 #: Every fault code the loop reports (the core's and its own).
 FAULT_CODES = (
@@ -73,12 +73,19 @@ LogFn = Callable[[str, Mapping[str, Any]], object]
 MODES = ("mpc", "pid", "open-loop")
 
 
-def _response_check(spec: ActuatorSpec) -> ResponseCheck | None:
-    """The heater check `spec` asks for, or None."""
+def _response_check(spec: ActuatorSpec, ts: float, t0: float = math.nan) -> ResponseCheck | None:
+    """The heater check `spec` asks for (its model from temperature `t0`, default ambient), or
+    None."""
     if spec.response_timeout_s is None:
         return None
+    model = HeatOnly(spec.model_json, ts, t0)
     heating = heating_direction(spec.model_json)
-    return ResponseCheck(spec.response_timeout_s, spec.response_min_strain, heating)
+    return ResponseCheck(spec.response_timeout_s, spec.response_min_strain, model, heating)
+
+
+def _estimate(st: ActuatorState) -> float:
+    """The temperature an actuator's controller last estimated (nan before its first period)."""
+    return float(st.last.get("temperature_c", math.nan))
 
 
 def _nolog(topic: str, msg: Mapping[str, Any]) -> None:
@@ -119,7 +126,11 @@ class ControlLoop:
                 self.bank.replace(i, a.model_json, a.settings_json, a.preset)
             self.bank.set_mode(i, a.mode)
         self.specs = list(actuators)
-        self.verify = [_response_check(a) for a in actuators]
+        self.verify = [_response_check(a, ts) for a in actuators]
+        #: The current each actuator was commanded last period (what the heater check's model
+        #: steps with), and what that model expects now.
+        self.applied = np.zeros(len(names))
+        self.expected = np.full(len(names), np.nan)
         self.limits = [limits(a, self.stale_after_s) for a in actuators]
         self.modes = [self.bank.mode(i) for i in range(len(names))]
         self.state = {n: ActuatorState(n) for n in names}
@@ -211,13 +222,17 @@ class ControlLoop:
             old.preset,
         )
         if rebuild:
-            t_est = float(self.state[spec.name].last.get("temperature_c", math.nan))
+            t_est = _estimate(self.state[spec.name])
             self.bank.replace(i, spec.model_json, spec.settings_json, spec.preset)
             self.bank.reset(i, t_est if math.isfinite(t_est) else None)
             self.bank.set_mode(i, self.modes[i])
         self.specs[i] = spec
         self.limits[i] = lim
-        self.verify[i] = _response_check(spec)
+        kept = self.verify[i]
+        check = _response_check(spec, self.ts, _estimate(self.state[spec.name]))
+        if check is not None and kept is not None and not rebuild:
+            check.model = kept.model  # the same model: it goes on from where it was
+        self.verify[i] = check
         return rebuild
 
     def latch(self, name: str, code: str, detail: str) -> None:
@@ -231,8 +246,7 @@ class ControlLoop:
         check = self.verify[i]
         if check is None:
             return "none", ""
-        pred = float(out["strain_pred_offline"][i])
-        return check.update(self.t_last, strain, pred) or ("none", "")
+        return check.update(self.t_last, strain, float(self.expected[i])) or ("none", "")
 
     def _latches(self, name: str, fault: str) -> bool:
         """Whether `fault` latches on `name` now (see `armed`)."""
@@ -257,7 +271,7 @@ class ControlLoop:
         if cause is not None:
             return f"{name}: the cause is still present: {cause[0]}: {cause[1]}"
         i = self.index[name]
-        t_est = float(self.state[name].last.get("temperature_c", math.nan))
+        t_est = _estimate(self.state[name])
         self.bank.reset(i, t_est if math.isfinite(t_est) else None)
         self.bank.set_mode(i, self.modes[i])
         self.set_setpoint(name, math.nan)
@@ -272,7 +286,7 @@ class ControlLoop:
 
     def _hot(self, name: str) -> Refusal | None:
         """An over-temperature that outlasts the latch: the estimate still over its limit."""
-        t_est = float(self.state[name].last.get("temperature_c", math.nan))
+        t_est = _estimate(self.state[name])
         limit = self.limits[self.index[name]].temperature_limit_c
         if t_est > limit:
             return "over_temperature", f"estimated {t_est:.1f} C, limit {limit:g} C"
@@ -431,7 +445,12 @@ class ControlLoop:
                 preview[i, : len(pv)] = pv
         out = self.bank.step(strain, setp, res, valid, open_loop, preview)
         commands = {nm: float(out["command_a"][i]) for i, nm in enumerate(self.names)}
+        for i, check in enumerate(self.verify):
+            if check is not None:
+                self.expected[i] = check.expect(float(self.applied[i]))
         self._command(commands)
+        # What flowed from here on: the commands, or zero where they failed (commanded again).
+        self.applied = np.array([commands[nm] if self._write_ok else 0.0 for nm in self.names])
         self._daq_state()
         results = {}
         for i, name in enumerate(self.names):

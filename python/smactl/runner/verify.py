@@ -1,8 +1,8 @@
 """Heater verification (issue 17, must 3), in the spirit of Klipper's `verify_heater`: where the
 model expects the wire to respond, it must.
 
-While an actuator is driven, the offline model's prediction (`strain_pred_offline`, never
-adapted to the measurements, so a wire that stopped responding cannot drag it along) is
+While an actuator is driven, what the offline model expects from the current alone (`HeatOnly`:
+nothing taken from the measurements, so a wire that stopped responding cannot drag it along) is
 compared with the measured strain from the start of a window. Once the model expects a change
 of at least `min_strain` and the measurement has moved less than `RESPONSE_FRACTION` of it (or
 the cooling way while the model expects the wire to heat) for longer than `timeout_s`, the wire
@@ -31,12 +31,37 @@ def heating_direction(model_json: str) -> float:
     return 1.0 if npm.step(ambient + 150.0) > cold else -1.0
 
 
+class HeatOnly:
+    """What the offline model expects of the strain from the current alone: its thermal model
+    stepped with the current that flowed (and the model's resistance), its NPM on that
+    temperature, nothing taken from the measurements. (The controller's estimate is corrected
+    from the measured strain: an open heater's cooling wire dragged it, and the expectation
+    with it, until nothing was expected any more.)"""
+
+    def __init__(self, model_json: str, ts: float, t0: float | None = None) -> None:
+        model = _core.Model.from_json(model_json)
+        self.thermal, self.ts = model.thermal, ts
+        self.t = t0 if t0 is not None and math.isfinite(t0) else self.thermal.ambient_c
+        self.npm = model.npm(self.t)
+
+    def step(self, applied_a: float) -> float:
+        """One period at `applied_a` (A); the strain expected at its end."""
+        u = applied_a if math.isfinite(applied_a) else 0.0
+        t = self.thermal.step(self.t, u, self.thermal.resistance_ohm, self.ts)
+        if math.isfinite(t):
+            self.t = t
+        return self.npm.step(self.t)
+
+
 @dataclass
 class ResponseCheck:
-    """One actuator's window; `update` every driven period, `reset` when it is not driven."""
+    """One actuator's window; `expect` every period, `update` every driven period, `reset`
+    when it is not driven."""
 
     timeout_s: float
     min_strain: float
+    #: What the model expects from the current alone.
+    model: HeatOnly
     #: The sign of the strain's change when the wire heats (the model's major loop).
     heating: float = -1.0
     _pred0: float = math.nan
@@ -46,6 +71,10 @@ class ResponseCheck:
     def reset(self) -> None:
         """Forget the window (idle, faulted, cleared)."""
         self._pred0 = self._meas0 = self._since = math.nan
+
+    def expect(self, applied_a: float) -> float:
+        """The strain the model expects after a period at `applied_a` (call every period)."""
+        return self.model.step(applied_a)
 
     def update(self, t: float, measured: float, predicted: float) -> tuple[str, str] | None:
         """This period's measured and predicted strain at loop time `t`; the refusal
