@@ -167,3 +167,21 @@ def test_a_wire_at_zero_current_is_never_judged_by_its_noise() -> None:
     out = periods(loop, 2000)
     assert all(o["fault"] == "none" for o in out), {o["fault"] for o in out}
     assert not any(e["code"] == "resistance_out_of_band" for e in events)
+
+
+@pytest.mark.parametrize("seed", [0, 8])
+def test_a_noisy_loose_sensor_is_caught_on_time(seed: int) -> None:
+    # A quarter of the smallest judged change is about the noise of the sim's strain channel
+    # (4e-4 RMS): one noisy sample counted as a response, restarted the window and made the
+    # check 0.3 s late (seeds 0 and 8 here, and 5 more of 10).
+    loop, daq, _ = broken_loop({"response_timeout_s": TIMEOUT_S}, latching=True)
+    periods(loop, 1000)
+    daq.begin("loose_sensor", noise=4e-4, seed=seed)
+    loop.set_setpoint("w", 0.015)
+    out, expected = [], []
+    for _ in range(1000):
+        out.append(periods(loop, 1)[0])
+        expected.append(float(loop.expected[0]))
+    first = next(i for i, o in enumerate(out) if o["fault"] == "no_response")
+    expects = next(i for i, e in enumerate(expected) if abs(e - expected[0]) >= 0.003)
+    assert first - expects <= round(TIMEOUT_S / TS) + 10, (first, expects)

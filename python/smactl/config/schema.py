@@ -376,7 +376,8 @@ class ActuatorConfig(_Section):
         0.003,
         gt=0.0,
         le=0.1,
-        description="The smallest expected strain change the heater check judges (fraction).",
+        description="The smallest expected strain change the heater check judges (fraction); a "
+        "response moves at least 0.6 of it, so set it well above the strain channel's noise.",
     )
     mode: Mode = Field(
         "mpc",

@@ -19,6 +19,8 @@ from smactl import _core
 
 #: The share of the expected change the measurement must show to count as a response.
 RESPONSE_FRACTION = 0.25
+#: ... and of the smallest change judged (`min_strain`), whatever the change expected.
+NOISE_FRACTION = 0.6
 
 
 def heating_direction(model_json: str) -> float:
@@ -93,7 +95,11 @@ class ResponseCheck:
         # heated does not cool: an open heater on a warm wire, whose cooling counted as a
         # response, was never caught while the controller drove it at its limit.
         cooling = moved * self.heating < 0.0 < (predicted - self._pred0) * self.heating
-        if seen >= RESPONSE_FRACTION * expected and not cooling:  # judge the next afresh
+        # A response is a real move: at least 0.6 of the smallest change judged (a quarter of it
+        # is the sensor's noise: one noisy sample restarted the window now and then, and the
+        # check ran late by the time the model took to expect a change again).
+        needed = max(RESPONSE_FRACTION * expected, NOISE_FRACTION * self.min_strain)
+        if seen >= needed and not cooling:  # it responds: judge the next change afresh
             self._pred0, self._meas0, self._since = predicted, measured, math.nan
             return None
         if not math.isfinite(self._since):
