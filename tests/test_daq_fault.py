@@ -154,15 +154,25 @@ def test_a_slow_read_on_hardware_really_blocks_the_loop() -> None:
     assert "DAQ read failed: TimeoutError" in e["message"] and "limit 0.03 s" in e["message"]
 
 
+def failing(f: FaultBackend, twin: FaultBackend, n: int, read: str, command: bool) -> None:
+    """`n` periods in which `f`'s read raises (matching `read`), and its command too if
+    `command`, while the twin runs as usual."""
+    for _ in range(n):
+        with pytest.raises(DaqError, match=read):
+            f.read()
+        if command:
+            with pytest.raises(DaqError, match=read):
+                f.command(DRIVE)
+        else:
+            f.command(DRIVE)
+        f.advance(TS)
+        step([twin])
+
+
 def test_read_error_raises_and_reads_nothing() -> None:
     f, twin = pair({"kind": "read_error", "start_s": 2 * TS, "duration_s": 2 * TS})
     run([f, twin], 2)
-    for _ in range(2):
-        with pytest.raises(DaqError, match="injected read error"):
-            f.read()
-        f.command(DRIVE)
-        f.advance(TS)
-        step([twin])
+    failing(f, twin, 2, "injected read error", command=False)
     got, want = step([f, twin])
     assert got == want
 
@@ -195,15 +205,7 @@ def test_clock_faults_move_the_backends_time(kind: str, sign: float) -> None:
 def test_a_disconnected_daq_raises_reaches_nothing_then_reconnects() -> None:
     f, twin = pair({"kind": "disconnect", "start_s": 3 * TS, "duration_s": 20 * TS})
     run([f, twin], 3)
-    for _ in range(20):
-        with pytest.raises(DaqError, match="disconnected"):
-            f.read()
-        with pytest.raises(DaqError, match="disconnected"):
-            f.command(DRIVE)
-        f.advance(TS)
-        twin.read()
-        twin.command(DRIVE)
-        twin.advance(TS)
+    failing(f, twin, 20, "disconnected", command=True)
     back = f.read()
     assert math.isfinite(back.actuators["a"].strain)
     assert back.t == pytest.approx(23 * TS)  # time went on meanwhile

@@ -17,6 +17,7 @@ frames per channel: sequence gaps), `corrupt(n)` (send the next n with a wrong C
 from __future__ import annotations
 
 import math
+import random
 import threading
 import time
 from collections import deque
@@ -76,7 +77,8 @@ class DeviceEmulator:
 
     `channels` actuator channels and `sensors` bridge channels; measurements every `period_s`,
     bridge samples every `sensor_period_s` (250 Hz, the thesis's sampling), heartbeat every
-    `heartbeat_s`. Use as a context manager or `start()` / `stop()`.
+    `heartbeat_s`; the measured strain carries `strain_noise` RMS of noise (seeded by `seed`).
+    Use as a context manager or `start()` / `stop()`.
     """
 
     def __init__(
@@ -91,6 +93,8 @@ class DeviceEmulator:
         heartbeat_s: float = 0.1,
         wire: WireParams | None = None,
         bridge_volts: tuple[float, float, float, float] = (0.5, -0.25, 1.0, -2.0),
+        strain_noise: float = 0.0,
+        seed: int = 0,
         **bus_kwargs: Any,
     ) -> None:
         self.codec = Codec()
@@ -99,6 +103,9 @@ class DeviceEmulator:
         self.sensor_period_s = sensor_period_s
         self.heartbeat_s = heartbeat_s
         self.bridge_volts = bridge_volts
+        #: RMS of the noise on the measured strain (0: none, every repeat bit-identical).
+        self.strain_noise = strain_noise
+        self._rng = random.Random(seed)
         self._bus = can.Bus(interface=interface, channel=channel, **bus_kwargs)
         self._ch = [_Channel(temp_c=self.wire.ambient_c) for _ in range(channels)]
         self._sensors = sensors
@@ -243,7 +250,8 @@ class DeviceEmulator:
         for i, c in enumerate(self._ch):
             with self._lock:
                 c.seq = c.seq + 1 & 0xFF
-                strain = max(-0.065, min(0.065, w.strain(c.temp_c)))
+                noise = self._rng.gauss(0.0, self.strain_noise) if self.strain_noise else 0.0
+                strain = max(-0.065, min(0.065, w.strain(c.temp_c) + noise))
                 amps = min(c.current_a, 4.09)
                 volts = min(amps * w.resistance_ohm, 10.2)
                 frame = self.codec.encode(

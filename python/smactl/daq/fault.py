@@ -269,7 +269,7 @@ class FaultBackend:
         self._delays = 0.0
         self._last: Sample | None = None
         self._driven: dict[str, float] = {}
-        #: The kinds active at the last read or command (for a test to know when one began).
+        #: The kinds active at the last read (for a test to know when one began).
         self.last_active: tuple[str, ...] = ()
 
     # -- time ---------------------------------------------------------------------------------
@@ -342,7 +342,6 @@ class FaultBackend:
     def command(self, currents: Mapping[str, float]) -> None:
         """The currents to the inner backend, as the active faults let them through."""
         active = self._active()
-        self.last_active = tuple(f.spec.kind for f in active)
         out = dict(currents)
         for f in active:
             kind, name = f.spec.kind, f.spec.actuator
