@@ -55,7 +55,19 @@ def test_a_clock_jumping_ahead_is_refused() -> None:
     assert out[0]["fault"] == "sensor_clock_jump" and out[0]["command_a"] == 0.0
     assert [o["fault"] for o in out[1:]] == ["none", "none"]  # consistent again: re-based
     (e,) = [e for e in events if e["code"] == "sensor_clock_jump"]
-    assert "jumped 1 s ahead of the loop's clock (limit 0.03 s)" in e["message"]
+    assert "the backend's clock jumped 1 s ahead of the loop's (limit 0.03 s)" in e["message"]
+
+
+def test_a_reading_catching_up_after_a_stall_is_not_a_jump() -> None:
+    # The backend's clock is judged from when it last moved: after a stalled sample (its time
+    # standing) it moves on as far as the loop's clock did meanwhile. (A reading's own time is
+    # not judged: a fresh one after an old one moves on more than the loop's clock did.)
+    loop, daq, _ = broken_loop()
+    periods(loop, 20)
+    daq.begin("stale")
+    periods(loop, 10)
+    daq.end("stale")
+    assert [o["fault"] for o in periods(loop, 3)] == ["none"] * 3
 
 
 def test_a_clock_running_ahead_within_the_staleness_limit_is_not_a_fault() -> None:

@@ -8,9 +8,10 @@ Time you can trust: a reading's age is judged on two clocks, and the larger coun
 backend's own (`t` of the sample against `t` of the reading); the other is the loop's clock
 (monotonic in the daemon), against when the loop last saw the reading *change*. A backend that
 returns the same sample again, or whose clock stalls, is stale on the loop's clock however
-fresh it says it is. A reading whose time goes back is refused (`sensor_clock_backwards`), as is
-one whose time ran ahead of the loop's clock by more than the staleness limit since the previous
-reading (`sensor_clock_jump`: trajectories and the heater check run on the backend's time), and
+fresh it says it is. A reading whose time goes back is refused (`sensor_clock_backwards`), and
+so are readings while the backend's clock runs ahead of the loop's by more than the staleness
+limit since it last moved (`sensor_clock_jump`: trajectories and the heater check run on the
+backend's time), and
 bit-identical values for longer than `frozen_after_s` on a channel whose noise makes repeats
 implausible are refused too (`sensor_frozen`; off by default, since quantised channels repeat).
 
@@ -139,27 +140,38 @@ class Freshness:
     #: Loop clock since which the measured values have not changed, and those values.
     same_since: float = math.nan
     raw: tuple[float, float, float] | None = None
+    #: The sample's (backend) time when it last moved, and the loop clock then.
+    sample_t: float = math.nan
+    sample_at: float = math.nan
 
-    def see(self, a: ActuatorSample, now: float, jump_limit: float) -> Refusal | None:
-        """Takes in this period's reading; a refusal if its time went back, or ran ahead of the
-        loop's clock by more than `jump_limit` since the previous new reading."""
+    def see(self, a: ActuatorSample, t_now: float, now: float, limit: float) -> Refusal | None:
+        """Takes in this period's reading (the sample's time `t_now`, the loop's clock `now`);
+        a refusal if its time went back, or if the backend's clock ran ahead of the loop's by
+        more than `limit` since it last moved."""
+        jump = self._sample(t_now, now)
         if math.isfinite(self.t) and a.t < self.t:
             back = self.t - a.t
             self.t = a.t  # re-based: readings moving on from here are new again
             return "sensor_clock_backwards", f"reading time went back {back:.6g} s"
         if not a.t == self.t:  # a new reading (or the first)
-            ahead = (a.t - self.t) - (now - self.arrived)
-            jumped = math.isfinite(ahead) and ahead > jump_limit
-            self.t, self.arrived = a.t, now  # re-based either way
+            self.t, self.arrived = a.t, now
             raw = _raw(a)
             if raw != self.raw:
                 self.raw, self.same_since = raw, now
-            if jumped:
-                return "sensor_clock_jump", (
-                    f"reading time jumped {ahead:.6g} s ahead of the loop's clock "
-                    f"(limit {jump_limit:g} s)"
-                )
+        if jump > limit:
+            return "sensor_clock_jump", (
+                f"the backend's clock jumped {jump:.6g} s ahead of the loop's (limit {limit:g} s)"
+            )
         return None
+
+    def _sample(self, t_now: float, now: float) -> float:
+        """How far the backend's clock ran ahead of the loop's since it last moved (0 when it
+        did not move; re-based whenever it does)."""
+        if t_now == self.sample_t:
+            return 0.0
+        ahead = (t_now - self.sample_t) - (now - self.sample_at)
+        self.sample_t, self.sample_at = t_now, now
+        return ahead if math.isfinite(ahead) else 0.0
 
     def age(self, now: float) -> float:
         """Loop-clock time since a new reading last arrived (inf before the first)."""
@@ -182,7 +194,7 @@ def check_reading(
     if a is None or not math.isfinite(a.t):
         return "sensor_missing", "no reading from the DAQ"
     # The loop's clock and the backend's may disagree by as much as a reading may be old.
-    clock = seen.see(a, now, lim.stale_after_s)
+    clock = seen.see(a, t_now, now, lim.stale_after_s)
     # Old on the backend's own clock first: a reading older than allowed is stale even when it
     # is also older than the one before.
     age = t_now - a.t
