@@ -515,6 +515,10 @@ struct ControllerState {
     last_strain: f64,
     over_temperature: bool,
     steps: u64,
+    /// A cap on the command below `u_max_a` (NaN: none), A: the output ramp after a latched
+    /// fault is cleared, set by the caller each period (see [`Controller::set_current_cap`]).
+    #[serde(default = "nan", with = "nan_as_null")]
+    current_cap_a: f64,
 }
 
 fn one() -> f64 {
@@ -587,6 +591,7 @@ impl Controller {
             last_strain: f64::NAN,
             over_temperature: false,
             steps: 0,
+            current_cap_a: f64::NAN,
         };
         Self::try_from(state)
     }
@@ -653,6 +658,23 @@ impl Controller {
     /// The on-line convection multiplier on the model's `h0` and `h2` (1 until it has learnt).
     pub fn convection_scale(&self) -> f64 {
         self.state.h_scale
+    }
+
+    /// Caps the command at `cap_a` from the next step on (a negative cap is 0; NaN or inf: no
+    /// cap): the caller's output ramp after a fault is cleared. Below `u_min_a` the command may
+    /// go under `u_min_a`; the thermal estimate follows the capped current, which is what was
+    /// applied. `reset` keeps the cap.
+    pub fn set_current_cap(&mut self, cap_a: f64) {
+        self.state.current_cap_a = if cap_a.is_finite() {
+            cap_a.max(0.0)
+        } else {
+            f64::NAN
+        };
+    }
+
+    /// The cap in force (NaN: none), A.
+    pub fn current_cap(&self) -> f64 {
+        self.state.current_cap_a
     }
 
     /// The last current commanded, A.
@@ -773,6 +795,9 @@ impl Controller {
             out.command_a = 0.0;
             self.state.pid.reset();
             self.state.t_hold = f64::NAN;
+        } else if self.state.current_cap_a < out.command_a {
+            // NaN (no cap) compares false: the command stands.
+            out.command_a = self.state.current_cap_a;
         }
         self.state.u_prev = out.command_a;
         out
@@ -1096,6 +1121,32 @@ mod tests {
     }
 
     #[test]
+    fn current_cap_limits_the_command_and_is_kept_over_reset() {
+        for mode in [Mode::Mpc, Mode::Pid, Mode::OpenLoop] {
+            let mut free = Controller::new(&model(), ControllerSettings::default()).unwrap();
+            free.set_mode(mode);
+            let mut capped = free.clone();
+            capped.set_current_cap(0.05);
+            capped.reset(25.0);
+            assert_eq!(capped.current_cap(), 0.05);
+            free.reset(25.0);
+            let x = StepInput {
+                open_loop_a: 0.4,
+                ..input(0.0, 0.04)
+            };
+            let (a, b) = (free.step(&x), capped.step(&x));
+            assert!(a.command_a > 0.05, "{mode:?}: {}", a.command_a);
+            assert_eq!((b.command_a, b.fault), (0.05, Fault::None), "{mode:?}");
+            assert_eq!(capped.last_command(), 0.05);
+            // Lifted: the same step as without one; negative is 0, inf or NaN is none.
+            capped.set_current_cap(f64::INFINITY);
+            assert!(capped.current_cap().is_nan());
+            capped.set_current_cap(-1.0);
+            assert_eq!(capped.step(&x).command_a, 0.0);
+        }
+    }
+
+    #[test]
     fn invalid_sensor_and_over_temperature_zero_the_current() {
         let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
         let out = c.step(&input(f64::NAN, 0.02));
@@ -1226,10 +1277,12 @@ mod tests {
         fn any_input_is_safe(
             xs in proptest::collection::vec((any_f64(), any_f64(), any_f64(), any::<bool>(), any_f64()), 1..60),
             mode in 0usize..3,
+            cap in prop_oneof![Just(f64::NAN), any_f64()],
         ) {
             let s = ControllerSettings::default();
             let mut c = Controller::new(&model(), s).unwrap();
             c.set_mode([Mode::Mpc, Mode::Pid, Mode::OpenLoop][mode]);
+            c.set_current_cap(cap);
             for (strain, setpoint, r, valid, ol) in xs {
                 let out = c.step(&StepInput {
                     preview: Preview::NONE,
@@ -1240,7 +1293,9 @@ mod tests {
                     open_loop_a: ol,
                 });
                 prop_assert!(out.command_a == 0.0 || (out.command_a >= 0.0 && out.command_a <= s.u_max_a));
-                if c.mode() != Mode::OpenLoop && out.fault == Fault::None {
+                let cap = c.current_cap();
+                prop_assert!(cap.is_nan() || out.command_a <= cap);
+                if c.mode() != Mode::OpenLoop && out.fault == Fault::None && (cap.is_nan() || cap >= s.u_min_a) {
                     prop_assert!(out.command_a >= s.u_min_a);
                 }
                 prop_assert!(c.temperature().is_finite());

@@ -213,7 +213,7 @@ macro_rules! step_output {
 pub(crate) use step_output;
 
 /// The record's fields that the control step does not compute, in log order.
-pub const LOOP_FIELDS: [Field; 13] = [
+pub const LOOP_FIELDS: [Field; 16] = [
     loop_field(
         "t",
         Kind::Number,
@@ -321,6 +321,35 @@ pub const LOOP_FIELDS: [Field; 13] = [
         Topic::State,
         Source::Input,
         "the next periods' setpoints the MPC was given (a trajectory)",
+    ),
+    loop_field(
+        "current_cap_a",
+        Kind::Number,
+        "A",
+        true,
+        Topic::State,
+        Source::Input,
+        "the cap on the command the controller was given (the output ramp after a cleared \
+         fault; missing without one)",
+    ),
+    loop_field(
+        "reset_c",
+        Kind::Number,
+        "C",
+        true,
+        Topic::State,
+        Source::Input,
+        "the controller was restarted from this temperature estimate before this period (a \
+         cleared fault; missing otherwise)",
+    ),
+    loop_field(
+        "temperature_measured_c",
+        Kind::Number,
+        "C",
+        true,
+        Topic::State,
+        Source::Daq,
+        "measured wire temperature (null where the DAQ measures none)",
     ),
     loop_field(
         "solve_us",

@@ -109,6 +109,17 @@ impl PyController {
         self.inner.reset(t0);
     }
 
+    /// The cap on the command (None: none), A: the output ramp after a cleared fault.
+    #[getter]
+    fn get_current_cap_a(&self) -> Option<f64> {
+        Some(self.inner.current_cap()).filter(|c| c.is_finite())
+    }
+
+    #[setter]
+    fn set_current_cap_a(&mut self, cap: Option<f64>) {
+        self.inner.set_current_cap(cap.unwrap_or(f64::NAN));
+    }
+
     /// Estimated temperature, C.
     #[getter]
     fn temperature_c(&self) -> f64 {
@@ -258,6 +269,14 @@ impl PyControllerBank {
         let c = self.get_mut(i)?;
         let t0 = t0.unwrap_or(c.thermal().ambient_c);
         c.reset(t0);
+        Ok(())
+    }
+
+    /// Caps actuator `i`'s command at `cap` A from its next step on (None: no cap), e.g. the
+    /// output ramp after a cleared fault; a replaced controller starts without one.
+    #[pyo3(signature = (i, cap=None))]
+    fn set_current_cap(&mut self, i: usize, cap: Option<f64>) -> Result<()> {
+        self.get_mut(i)?.set_current_cap(cap.unwrap_or(f64::NAN));
         Ok(())
     }
 
