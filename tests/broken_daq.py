@@ -34,7 +34,7 @@ class Broken:
     but moves the time on, `slow_s` makes `read()` take that long on the loop's clock,
     `fail_command` makes `command()` raise (`fail_zero`: a zero command too), `volts_scale`
     scales the measured voltage (an open or shorted wire), `open_heater` takes every command
-    and lets no current through."""
+    and lets no current through, `measured_c` is what a wire thermometer reads."""
 
     hardware = True
 
@@ -45,6 +45,7 @@ class Broken:
         self.open_heater = False
         self.back_s = self.slow_s = 0.0
         self.volts_scale = 1.0
+        self.measured_c: float | None = None
         self.last: Sample | None = None
         self.commands: list[dict[str, float]] = []
 
@@ -63,6 +64,8 @@ class Broken:
         if self.volts_scale != 1.0:  # an open (>1) or shorted (<1) wire: V/I off its band
             k = self.volts_scale
             acts = {n: replace(a, voltage_v=a.voltage_v * k) for n, a in acts.items()}
+        if self.measured_c is not None:  # a wire thermometer reading this
+            acts = {n: replace(a, temperature_measured_c=self.measured_c) for n, a in acts.items()}
         if self.back_s:  # the backend's clock jumps back: its sample's time and every reading's
             acts = {n: replace(a, t=a.t - self.back_s) for n, a in acts.items()}
             t -= self.back_s

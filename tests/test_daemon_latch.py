@@ -15,6 +15,7 @@ from typing import Any
 
 from daemon_helpers import DaemonProc, make_config, sim_actuator
 from smactl.mcaplog import read_log
+from smactl.replay import replay
 
 PERIOD = 0.02
 
@@ -91,6 +92,17 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
     (cleared,) = [e for e in events if e["code"] == "fault_latch_cleared"]
     assert "wire checked, sensor reseated" in cleared["message"]
     assert cleared["uid"] == os.getuid()
+    # After the clear the current ramps up over clear_ramp_s (1 s) from the first driven period,
+    # and the restart and the ramp are in the log: the run replays bit for bit across the clear.
+    state = read_log(second).topic("/sma/wire1/state")
+    (restart,) = [m for m in state if m.get("reset_c") is not None]
+    capped = [m for m in state if m.get("current_cap_a") is not None]
+    assert capped and capped[0]["t"] >= restart["t"]
+    commands = {m["t"]: m["command_a"] for m in read_log(second).topic("/sma/wire1/control")}
+    assert all(commands[m["t"]] <= m["current_cap_a"] for m in capped)
+    assert max(m["current_cap_a"] for m in capped) < 0.5
+    result = replay(second)
+    assert result.bit_exact, result.message()
     # The first run was killed: what it flushed before still reads (the refusal among it).
     (refused,) = [e for e in read_log(first).topic("/events") if e["code"] == "clear_refused"]
     assert "too soon" in refused["message"] and "still present" in refused["message"]

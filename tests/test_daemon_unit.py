@@ -46,6 +46,7 @@ def test_settings_from_the_actuator_table(model_file):
             "u_min_a": 0.1,
             "u_max_a": 0.4,
             "temp_max_c": 110.0,
+            "temp_margin_c": 0.0,
             "mpc": {"preset": "thesis", "n2": 4},
             "ekf": {"enabled": False, "r": 0.01},
             "pid": {"kp": -10.0},
@@ -62,8 +63,12 @@ def test_settings_from_the_actuator_table(model_file):
     assert s["adapt"] is False and s["ekf"]["r"] == 0.01 and s["pid"]["kp"] == -10.0
     assert s["mpc"]["n2"] == 4 and s["mpc"]["lambda"] == thesis["mpc"]["lambda"]
     assert s["bias_gain"] == thesis["bias_gain"]
+    # by default the estimate is cut 15 C under the wire's limit
+    cfg = config({"name": "w", "temp_max_c": 110.0})
+    s = json.loads(controller_settings(cfg.actuator[0], 0.03, 21.0)[1])
+    assert (s["temperature_limit_c"], s["temperature_resume_c"]) == (95.0, 75.0)
     # a low limit keeps its release above ambient
-    cfg = config({"name": "w", "temp_max_c": 40.0})
+    cfg = config({"name": "w", "temp_max_c": 40.0, "temp_margin_c": 0.0})
     s = json.loads(controller_settings(cfg.actuator[0], 0.03, 21.0)[1])
     assert s["temperature_resume_c"] == pytest.approx(30.5)
 

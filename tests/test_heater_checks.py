@@ -104,3 +104,26 @@ def test_the_heater_check_is_off_unless_asked_for() -> None:
     _steps(loop, [0.01], 100)
     daq.open_heater = True
     assert all(o["fault"] == "none" for o in _steps(loop, [0.035], 300))
+
+
+def test_a_measured_temperature_over_its_limit_is_the_safe_state_until_it_cools() -> None:
+    loop, daq, events = broken_loop({"temperature_measured_max_c": 90.0}, latching=True)
+    daq.measured_c = 70.0
+    assert periods(loop, 30)[-1]["fault"] == "none"
+    daq.measured_c = 95.0  # the wire is hotter than the estimate says
+    out = periods(loop, 5)
+    assert all(o["fault"] == "over_temperature" and o["command_a"] == 0.0 for o in out)
+    assert out[0]["temperature_measured_c"] == 95.0
+    (e,) = [e for e in events if e["code"] == "over_temperature"]
+    assert "measured temperature 95.0 C, limit 90 C" in e["message"]
+    why = loop.clear("w")
+    assert why is not None and "still present: over_temperature" in why
+    daq.measured_c = math.nan  # a thermometer that stops reading does not hold the wire
+    periods(loop, 2)
+    assert loop.clear("w") is None
+
+
+def test_without_a_measured_limit_the_estimate_limit_applies_to_the_measurement() -> None:
+    loop, daq, _ = broken_loop()
+    daq.measured_c = loop.limits[0].temperature_limit_c + 1.0
+    assert periods(loop, 3)[-1]["fault"] == "over_temperature"

@@ -125,3 +125,24 @@ def test_an_actuator_never_driven_does_not_latch() -> None:
     daq.repeat = True
     periods(loop, FROZEN)
     assert loop.latches["w"].code == "sensor_stale"  # driven once: now it latches
+
+
+def test_after_a_clear_the_current_ramps_up_from_zero() -> None:
+    loop, _, _ = _stale_then_fine(latching=True)
+    loop.specs[0].clear_ramp_s = 0.2  # 20 periods
+    t_est = periods(loop, 5)[-1]["temperature_c"]
+    assert loop.clear("w") is None
+    out = periods(loop, 5)  # idle: the ramp waits for the first driven period
+    assert all(o["command_a"] == 0.0 and o["current_cap_a"] == 0.0 for o in out)
+    assert out[0]["reset_c"] == t_est  # restarted from the estimate, as the log says
+    assert all("reset_c" not in o for o in out[1:])
+    loop.set_setpoint("w", 0.04)  # far away: the controller asks for its most
+    out = periods(loop, 30)
+    u_max = loop.limits[0].u_max_a
+    ramp = out[:19]
+    for k, o in enumerate(ramp):
+        assert o["current_cap_a"] == pytest.approx(u_max * (k + 1) / 20)
+        assert o["command_a"] <= o["current_cap_a"]
+    assert ramp[5]["command_a"] == ramp[5]["current_cap_a"]  # it did hold the command down
+    assert all("current_cap_a" not in o for o in out[19:])
+    assert max(o["command_a"] for o in out[19:]) > ramp[5]["current_cap_a"]

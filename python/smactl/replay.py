@@ -7,7 +7,8 @@ sim/demo run, over the `run` metadata's `controller_preset`; or, for a daemon lo
 `[[actuator]]` tables of the attached `config.toml`, resolved as `smactl run` does). Each
 actuator's controller is then stepped, period by period, on exactly what the recorded one was
 given (`strain`, `setpoint`, `resistance_ohm`, `valid`, `open_loop_a` and, when the reference
-was known ahead, `setpoint_preview` of `/sma/ID/state`), in
+was known ahead, `setpoint_preview` of `/sma/ID/state`; after a cleared fault the restart
+`reset_c` and the output ramp's `current_cap_a`), in
 the recorded `mode` (a change of mode is applied before the period it first appears in, as the
 loop does), and its decisions are compared bit for bit with the recorded ones (`FIELDS`).
 
@@ -359,6 +360,11 @@ def _inputs(a: ActuatorData) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return valid, open_loop, notes
 
 
+def _same_float(a: float, b: float) -> bool:
+    """Equal, or both nan."""
+    return bool(a == b or (math.isnan(a) and math.isnan(b)))
+
+
 def _same(recorded: np.ndarray, replayed: np.ndarray) -> np.ndarray:
     """Bit-for-bit equality, a recorded null (nan) matching any non-finite replayed value."""
     with np.errstate(invalid="ignore"):
@@ -386,12 +392,20 @@ def _replay_actuator(
     ctl = _core.Controller(setup.model_json, setup.settings_json, setup.preset)
     strain, setp, res, modes = s["strain"], s["setpoint"], s["resistance_ohm"], s["mode"]
     preview = s.get("setpoint_preview")
+    nan = np.full(n, np.nan)
+    resets, caps = s.get("reset_c", nan), s.get("current_cap_a", nan)
     out = {k: np.full(n, np.nan) for k in (*_STATE_OUT, *_CONTROL_OUT)}
     cols = [out[k] for k in (*_STATE_OUT, *_CONTROL_OUT)]
     keys = (*_STATE_OUT, *_CONTROL_OUT)
     step = ctl.step
     mode = None
+    cap = math.nan
     for k in range(stop):
+        if math.isfinite(resets[k]):  # a cleared fault: the loop restarted the controller
+            ctl.reset(float(resets[k]))
+        if not _same_float(caps[k], cap):
+            cap = float(caps[k])
+            ctl.current_cap_a = cap if math.isfinite(cap) else None
         m = str(modes[k])
         if m != mode:
             if m not in _MODES:

@@ -315,8 +315,24 @@ class ActuatorConfig(_Section):
         120.0,
         gt=0.0,
         le=HARD_MAX_TEMPERATURE_C,
-        description="Limit of the *estimated* wire temperature (C); above it the actuator goes "
-        "to its safe state (zero current).",
+        description="The wire's temperature limit (C): a *measured* temperature above it (where "
+        "the DAQ measures one) puts the actuator in its safe state (zero current), and so does "
+        "the *estimated* temperature above temp_max_c - temp_margin_c.",
+    )
+    temp_margin_c: Number = Field(
+        15.0,
+        ge=0.0,
+        le=100.0,
+        description="How far below temp_max_c the estimated temperature is cut (C): a fitted "
+        "thermal model can be wrong (docs/daemon.md says how far it was seen off); must leave "
+        "the cut above 0 C.",
+    )
+    clear_ramp_s: Number = Field(
+        1.0,
+        ge=0.0,
+        le=600.0,
+        description="After `smactl clear`, the highest current ramps from 0 to u_max_a over this "
+        "long (s) from the first period the wire is driven again; 0: no ramp.",
     )
     stale_timeout_s: Number | None = Field(
         None,
@@ -383,6 +399,18 @@ class ActuatorConfig(_Section):
         default_factory=dict,
         description="`[actuator.pid]`: PID baseline gains, passed to the core (e.g. kp, ki, kd).",
     )
+
+    def estimate_limit_c(self) -> float:
+        """Where the estimated temperature is cut: `temp_max_c - temp_margin_c`."""
+        return self.temp_max_c - self.temp_margin_c
+
+    @field_validator("temp_margin_c")
+    @classmethod
+    def _leaves_a_limit(cls, value: float, info: ValidationInfo) -> float:
+        high = info.data.get("temp_max_c")
+        if high is not None and not value < high:
+            raise ValueError(f"must be below temp_max_c ({high}): the estimate's cut is above 0 C")
+        return value
 
     def resistance_band(self) -> tuple[float, float] | None:
         """`(resistance_min_ohm, resistance_max_ohm)`, an unset end open; None if neither."""

@@ -67,10 +67,11 @@ def resolve(preset: str = "default", *layers: Patch) -> str:
 
 
 def resume_temperature(act: ActuatorConfig, ambient_c: float) -> float:
-    """Where the thermal cut of `act` releases: `max(temp_max_c - 20, (temp_max_c + ambient) /
-    2)`, just below the limit at most."""
-    resume = max(act.temp_max_c - 20.0, 0.5 * (act.temp_max_c + ambient_c))
-    return min(resume, act.temp_max_c - 1e-3)
+    """Where the thermal cut of `act` on its estimate (`estimate_limit_c`, L) releases:
+    `max(L - 20, (L + ambient) / 2)`, just below the limit at most."""
+    limit = act.estimate_limit_c()
+    resume = max(limit - 20.0, 0.5 * (limit + ambient_c))
+    return min(resume, limit - 1e-3)
 
 
 def actuator_patch(
@@ -88,7 +89,7 @@ def actuator_patch(
         "u_min_a": act.u_min_a,
         "u_max_a": act.u_max_a,
         "ts": period_s,
-        "temperature_limit_c": act.temp_max_c,
+        "temperature_limit_c": act.estimate_limit_c(),
         "temperature_resume_c": resume_temperature(act, ambient_c),
     }
     if "enabled" in ekf:

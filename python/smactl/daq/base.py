@@ -26,8 +26,10 @@ class DaqError(RuntimeError):
 class ActuatorSample:
     """One actuator's latest measurements.
 
-    `t` is when this reading was taken (backend time, s); `strain_true` and
-    `temperature_true_c` are only known to simulated plants (nan elsewhere).
+    `t` is when this reading was taken (backend time, s); `temperature_measured_c` is a
+    measured wire temperature (a thermocouple, an IR sensor: nan where there is none; the loop
+    cuts the current above its limit); `strain_true` and `temperature_true_c` are only known to
+    simulated plants (nan elsewhere).
     """
 
     t: float
@@ -36,6 +38,7 @@ class ActuatorSample:
     voltage_v: float = math.nan
     strain_true: float = math.nan
     temperature_true_c: float = math.nan
+    temperature_measured_c: float = math.nan
 
     @property
     def resistance_ohm(self) -> float:

@@ -61,6 +61,7 @@ MEASURED_KEYS: tuple[str, ...] = (
     "voltage_v",
     "strain_true",
     "temperature_true_c",
+    "temperature_measured_c",
 )
 _SENSOR_PREFIX, _SENSOR_SUFFIX = "/sensor/", "/force"
 
@@ -137,15 +138,7 @@ class _Track:
     columns: tuple[np.ndarray, ...]
 
     def at(self, i: int) -> ActuatorSample:
-        c = self.columns
-        return ActuatorSample(
-            float(self.t[i]),
-            float(c[0][i]),
-            float(c[1][i]),
-            float(c[2][i]),
-            float(c[3][i]),
-            float(c[4][i]),
-        )
+        return ActuatorSample(float(self.t[i]), *(float(c[i]) for c in self.columns))
 
 
 @dataclass(frozen=True)

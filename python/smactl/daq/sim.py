@@ -653,4 +653,5 @@ _SAMPLE_KEYS = tuple(f.name for f in fields(ActuatorSample))
 
 
 def _to_sample(s: Mapping[str, Any]) -> ActuatorSample:
-    return ActuatorSample(**{k: s[k] for k in _SAMPLE_KEYS})
+    # What the plant does not measure (a wire temperature) keeps the sample's default, nan.
+    return ActuatorSample(**{k: s[k] for k in _SAMPLE_KEYS if k in s})

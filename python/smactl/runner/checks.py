@@ -14,6 +14,8 @@ implausible are refused too (`sensor_frozen`; off by default, since quantised ch
 
 Heater check: where the DAQ measures the wire's voltage and current, a resistance V/I outside the
 configured band is refused (`resistance_out_of_band`: an open or shorted wire, a loose lead).
+Where it measures the wire's temperature, a reading above `temperature_measured_max_c` is
+refused (`over_temperature`); the core cuts on the estimate (`temperature_limit_c`) always.
 """
 
 from __future__ import annotations
@@ -56,6 +58,12 @@ class ActuatorSpec:
     response_timeout_s: float | None = None
     #: The smallest expected strain change that is judged.
     response_min_strain: float = 0.003
+    #: A measured wire temperature (where the DAQ measures one) above this (C) is refused
+    #: (`over_temperature`); None: the controller's estimate limit.
+    temperature_measured_max_c: float | None = None
+    #: After a cleared fault the command's cap ramps from 0 to `u_max_a` over this long (s) from
+    #: the first driven period; 0: no ramp.
+    clear_ramp_s: float = 0.0
 
 
 @dataclass
@@ -85,12 +93,17 @@ class Limits:
     preview_len: int
     frozen_after_s: float | None = None
     resistance_band_ohm: tuple[float, float] | None = None
+    #: Limit of a measured temperature (C).
+    temperature_measured_max_c: float = math.inf
+    #: Highest current the controller commands (A), the top of the ramp after a clear.
+    u_max_a: float = math.inf
 
 
 def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
     """The limits of `spec` (its controller settings; `default_stale` if it names none)."""
     s = json.loads(_core.controller_settings(spec.preset, spec.settings_json))
     stale = spec.stale_after_s if spec.stale_after_s is not None else default_stale
+    measured = spec.temperature_measured_max_c
     return Limits(
         stale,
         s["strain_valid_min"],
@@ -99,6 +112,8 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
         min(int(s["mpc"]["n2"]), PREVIEW_MAX),
         spec.frozen_after_s,
         spec.resistance_band_ohm,
+        s["temperature_limit_c"] if measured is None else measured,
+        s["u_max_a"],
     )
 
 
@@ -162,6 +177,11 @@ def check_reading(
         return "sensor_stale", f"last reading {age:.3f} s old (limit {lim.stale_after_s:g} s)"
     if back is not None:
         return back
+    hot = a.temperature_measured_c
+    if hot > lim.temperature_measured_max_c:  # nan (not measured) compares false
+        return "over_temperature", (
+            f"measured temperature {hot:.1f} C, limit {lim.temperature_measured_max_c:g} C"
+        )
     if not math.isfinite(a.strain):
         return "sensor_non_finite", f"strain reads {a.strain}"
     if not lim.strain_valid_min <= a.strain <= lim.strain_valid_max:

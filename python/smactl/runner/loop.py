@@ -21,6 +21,7 @@ stays until `clear` (`latch`). An actuator without a reference (strain setpoint 
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -151,6 +152,10 @@ class ControlLoop:
         self.cause: dict[str, Refusal | None] = dict.fromkeys(names)
         #: Whether the DAQ's last read / command was slow (an event marks each slow spell).
         self._slow = {"read": False, "command": False}
+        #: Output ramps after a clear: loop time of the first driven period (nan: not yet).
+        self.ramps: dict[str, float] = {}
+        #: The temperature a cleared controller restarted from, logged with its next period.
+        self._reset_c: dict[str, float] = {}
 
     # -- commands from the CLI, experiments or the socket -------------------------------------
 
@@ -255,10 +260,15 @@ class ControlLoop:
             return f"{name}: the cause is still present: {cause[0]}: {cause[1]}"
         i = self.index[name]
         t_est = float(self.state[name].last.get("temperature_c", math.nan))
-        self.bank.reset(i, t_est if math.isfinite(t_est) else None)
+        if not math.isfinite(t_est):  # never stepped: ambient, said in the log as a number
+            t_est = float(json.loads(self.specs[i].model_json)["thermal"]["ambient_c"])
+        self.bank.reset(i, t_est)
+        self._reset_c[name] = t_est
         self.bank.set_mode(i, self.modes[i])
         self.set_setpoint(name, math.nan)
         self.set_open_loop(name, math.nan)
+        if self.specs[i].clear_ramp_s > 0:
+            self.ramps[name] = math.nan
         del self.latches[name]
         self.armed.discard(name)
         check = self.verify[i]
@@ -274,6 +284,22 @@ class ControlLoop:
         if t_est > limit:
             return "over_temperature", f"estimated {t_est:.1f} C, limit {limit:g} C"
         return None
+
+    def _ramp(self, i: int, driven: bool) -> float | None:
+        """The command cap of actuator `i` this period (None: none): after a clear it rises
+        from 0 to `u_max_a` over `clear_ramp_s`, from the first period it is driven."""
+        name = self.names[i]
+        start = self.ramps.get(name)
+        if start is None:
+            return None
+        if math.isnan(start) and driven:
+            start = self.ramps[name] = self.t_last
+        frac = (self.t_last - start + self.ts) / self.specs[i].clear_ramp_s
+        cap = 0.0 if math.isnan(start) else None if frac >= 1.0 else frac * self.limits[i].u_max_a
+        self.bank.set_current_cap(i, cap)
+        if cap is None:
+            del self.ramps[name]
+        return cap
 
     def hold_safe(self, code: str, detail: str) -> None:
         """Holds every actuator in its safe state (zero current, fault `code`) from the next
@@ -417,6 +443,7 @@ class ControlLoop:
         for i in range(n):
             if why[i] is not None and self.modes[i] == "open-loop":
                 open_loop[i] = 0.0  # the core keeps open loop running on a bad reading: not here
+        caps = [self._ramp(i, not idle[i] and why[i] is None) for i in range(n)]
         previews = [self.state[nm].preview for nm in self.names]
         width = max(map(len, previews), default=0)
         preview = None
@@ -433,6 +460,10 @@ class ControlLoop:
             inputs: dict[str, Any] = {"valid": bool(valid[i]), "open_loop_a": float(open_loop[i])}
             if previews[i]:
                 inputs["setpoint_preview"] = list(previews[i])
+            if caps[i] is not None:
+                inputs["current_cap_a"] = caps[i]
+            if (reset := self._reset_c.pop(name, None)) is not None:
+                inputs["reset_c"] = reset
             results[name] = self._log_actuator(
                 i, name, readings[i], out, setp[i], why[i], idle[i], inputs
             )

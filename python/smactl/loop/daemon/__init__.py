@@ -20,8 +20,9 @@ Controller settings from the config: `[actuator.mpc]`, `[actuator.ekf]`, `[actua
 patches of the core's `ControllerSettings` (`smactl._core.controller_settings`), with two keys of
 their own: `mpc.preset` chooses the whole controller preset (`"default"` or `"thesis"`) and
 `ekf.enabled` switches the on-line adaptation (ANPM). The limits come from the actuator's table:
-`u_min_a`, `u_max_a`, `temp_max_c` (the cut; it is released again below
-`max(temp_max_c - 20, (temp_max_c + ambient) / 2)`) and the period.
+`u_min_a`, `u_max_a`, `temp_max_c - temp_margin_c` (the cut on the estimate, L; it is
+released again below `max(L - 20, (L + ambient) / 2)`) and the period; a measured temperature is
+cut at `temp_max_c` itself.
 
 Model: `[actuator] model`, or the package's built-in model `smactl/data/default_model.json`.
 

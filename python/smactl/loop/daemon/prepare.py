@@ -91,6 +91,8 @@ def prepare(config: Config) -> list[PreparedActuator]:
             resistance_band_ohm=act.resistance_band(),
             response_timeout_s=act.response_timeout_s,
             response_min_strain=act.response_min_strain,
+            temperature_measured_max_c=act.temp_max_c,
+            clear_ramp_s=act.clear_ramp_s,
         )
         out.append(PreparedActuator(spec, raw, source))
     if problems:
