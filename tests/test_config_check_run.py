@@ -183,3 +183,46 @@ def test_check_names_the_key_and_creates_nothing(short_tmp: Path):
     assert f"daemon.socket = '{ww / 's.sock'}': {ww} is world-writable" in refused
     assert "daq.options = {'interface': 'nosuch', 'channel': 'x'}: cannot open CAN bus" in refused
     assert "daemon.log_dir" not in refused and not (short_tmp / "a").exists()
+
+
+def _corrupt_latch_file(base: Path) -> Path:
+    d = base / "state"
+    d.mkdir()
+    (d / "latches.json").write_text("{not json")
+    return d
+
+
+#: (name, good, where the state directory goes under a fresh base folder)
+STATE_DIRS: list[tuple[str, bool, Place]] = [
+    ("missing", True, lambda b: b / "new" / "state"),
+    ("a_file", False, _file),
+    ("under_sys", False, lambda b: Path("/sys/smactl-test-state")),
+    ("corrupt_latch_file", False, _corrupt_latch_file),
+]
+
+
+@pytest.mark.parametrize("case", STATE_DIRS, ids=[c[0] for c in STATE_DIRS])
+def test_config_check_judges_the_state_dir_as_run_does(
+    short_tmp: Path, case: tuple[str, bool, Place]
+) -> None:
+    name, good, place = case
+    paths = []
+    for side in ("check", "run"):
+        base = short_tmp / side
+        base.mkdir()
+        paths.append(
+            make_config(
+                base / "smactl.toml",
+                socket_path=base / "s.sock",
+                log_dir=base / "logs",
+                actuators=[{"name": "wire1", "mode": "pid", "setpoint": 0.02}],
+                period_s=0.01,
+                state_dir=place(base),
+            )
+        )
+    refused = _checks(paths[0])
+    started, lines = _starts(paths[1])
+    assert (refused is None) == started == good, (name, refused, lines)
+    if not good:
+        assert refused is not None and "daemon.state_dir" in refused
+    assert not os.path.lexists("/sys/smactl-test-state")

@@ -34,7 +34,8 @@ re-reads the files: a changed file replaces the chain (the thermal state follows
 bad one refuses the reload and keeps the old config, as a bad actuator model does.
 
 Inside the package, `process` imports the others; `reload` and `status` see the `Daemon` only
-as a type; `commands` and `stats` import no sibling, `prepare` only `preflight`, which imports none.
+as a type; `commands` and `stats` import no sibling, `prepare` only `preflight`, which imports
+only `latches` (the state file it checks).
 """
 
 from smactl.loop.daemon.prepare import (

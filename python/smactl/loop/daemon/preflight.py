@@ -1,7 +1,7 @@
 """What `smactl run` will need from the system, checked by `smactl config check` without
-creating or driving anything: a log directory it can create or write in, a control socket path
-it can bind (length, directory), a built-in backend that constructs, and for the `can` backend
-a bus that opens.
+creating or driving anything: a log directory and a state directory it can create or write in
+(and no latch file there it could not read), a control socket path it can bind (length,
+directory), a built-in backend that constructs, and for the `can` backend a bus that opens.
 
 Each check does what `run` will do in the smallest way that leaves nothing behind: a directory
 or file is created under a temporary name and removed at once (as root, permission bits say
@@ -26,6 +26,7 @@ from smactl.loop.control.protocol import ControlError
 # transport's own check, imported rather than copied (it also creates a missing directory, so
 # it is only called here on one that exists).
 from smactl.loop.control.transport import MAX_SOCKET_PATH_BYTES, check_dir
+from smactl.loop.daemon import latches
 
 
 def system_problems(config: Config) -> list[Problem]:
@@ -33,7 +34,9 @@ def system_problems(config: Config) -> list[Problem]:
     DAQ's bus, as problems naming the key."""
     daemon = config.daemon
     assert daemon.log_dir is not None and daemon.socket is not None
-    problems = [p for p in (log_dir_problem(daemon.log_dir),) if p is not None]
+    assert daemon.state_dir is not None
+    checked = (log_dir_problem(daemon.log_dir), state_dir_problem(daemon.state_dir))
+    problems = [p for p in checked if p is not None]
     problems += socket_problems(daemon.socket)
     if config.daq.backend in BUILTIN:
         backend = builtin_backend_problems(config)
@@ -59,6 +62,18 @@ def log_dir_problem(log_dir: Path) -> Problem | None:
     can be created (its nearest existing parent takes a new directory)."""
     reason = writable_dir(log_dir)
     return None if reason is None else Problem("daemon.log_dir", str(log_dir), reason)
+
+
+def state_dir_problem(state_dir: Path) -> Problem | None:
+    """`daemon.state_dir`: a directory the latch file can be written in (as `log_dir`), holding
+    no latch file that cannot be read (`run` refuses one: it may hide a latched fault)."""
+    reason = writable_dir(state_dir)
+    if reason is None:
+        try:
+            latches.load(latches.path_in(state_dir))
+        except latches.LatchFileError as err:
+            reason = str(err)
+    return None if reason is None else Problem("daemon.state_dir", str(state_dir), reason)
 
 
 def socket_problems(path: Path) -> list[Problem]:
