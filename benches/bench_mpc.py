@@ -53,7 +53,8 @@ def run_rust(mpc: core.Mpc, problems: list[Problem]) -> None:
 
 def run_reference(npm: object, th: object, s: dict, problems: list[Problem]) -> list[float]:
     return [
-        ref.mpc_solve(npm, th, s, t, m, up, 2.0, [sp], b)["cost"] for _, m, t, up, sp, b in problems
+        ref.mpc_solve(ref.MpcProblem(npm, th, s, t, m, up, 2.0, [sp], b))["cost"]
+        for _, m, t, up, sp, b in problems
     ]
 
 
@@ -65,14 +66,14 @@ def run_scipy(
     out = []
     for (_, m, t, up, sp, b), sol in zip(problems, sols, strict=True):
         tt = sol["t_target"] if math.isfinite(sol["t_target"]) else t
-        a = (npm, th, s, t, m, up, 2.0, [sp], b)
+        a = ref.MpcProblem(npm, th, s, t, m, up, 2.0, [sp], b)
         u_ff = sol["u_ff"] if math.isfinite(sol["u_ff"]) else up
         start = u_ff if s["init"] == "feedforward" else up
         x0 = np.full(s["nu"], np.clip(start, lo + 1e-12, hi - 1e-12))
         r = least_squares(
-            lambda u, a=a, tt=tt: ref.mpc_residuals(*a, u, tt)[0],
+            lambda u, a=a, tt=tt: ref.mpc_residuals(a, u, tt)[0],
             x0,
-            jac=lambda u, a=a, tt=tt: ref.mpc_residuals(*a, u, tt)[1],
+            jac=lambda u, a=a, tt=tt: ref.mpc_residuals(a, u, tt)[1],
             bounds=(lo, hi),
         )
         out.append(float(r.fun @ r.fun))

@@ -266,13 +266,16 @@ def ref_npm(p: Problem) -> ref._Npm:
     return ref._Npm(t["foa_levels"], t["foa_weights"], t["fod_levels"], t["fod_weights"])
 
 
+def ref_problem(s: dict[str, Any], p: Problem, npm: ref._Npm, mem: ref._Mem) -> ref.MpcProblem:
+    """`p` as the reference's MPC is given it."""
+    return ref.MpcProblem(npm, THERMAL, s, p.t, mem, p.u_prev, p.r, [p.sp], p.bias)
+
+
 def cost_at(s: dict[str, Any], p: Problem, u: Sequence[float]) -> float:
     """The normalised cost (2.37) at U, the terminal target computed as the solvers do."""
     npm, mem = ref_npm(p), ref._Mem.from_json(p.memory)
     t_term = terminal_target(s, p, npm, mem)[0]
-    e, _ = ref.mpc_residuals(
-        npm, THERMAL, s, p.t, mem, p.u_prev, p.r, [p.sp], p.bias, list(u), t_term
-    )
+    e, _ = ref.mpc_residuals(ref_problem(s, p, npm, mem), list(u), t_term)
     return float(e @ e)
 
 
@@ -298,6 +301,7 @@ def scipy_solve(
     """The same problem by a general-purpose bounded solver; returns (U, cost, evaluations)."""
     npm, mem = ref_npm(p), ref._Mem.from_json(p.memory)
     t_term, u_ff = terminal_target(s, p, npm, mem)
+    given = ref_problem(s, p, npm, mem)
     nu, lo, hi = s["nu"], s["u_min"], s["u_max"]
     if x0 is None:
         hold = min(max(p.u_prev, lo), hi)
@@ -309,9 +313,7 @@ def scipy_solve(
         key = tuple(u)
         if key not in cache:
             cache.clear()
-            cache[key] = ref.mpc_residuals(
-                npm, THERMAL, s, p.t, mem, p.u_prev, p.r, [p.sp], p.bias, list(u), t_term
-            )
+            cache[key] = ref.mpc_residuals(given, list(u), t_term)
         return cache[key]
 
     if method == "least_squares":
@@ -382,7 +384,7 @@ def time_solvers(
         npm, mem = ref_npm(p), ref._Mem.from_json(p.memory)
         for _ in range(ref_reps):
             t0 = time.perf_counter_ns()
-            sol = ref.mpc_solve(npm, THERMAL, s, p.t, mem, p.u_prev, p.r, [p.sp], p.bias)
+            sol = ref.mpc_solve(ref_problem(s, p, npm, mem))
             numpy_ref.times_ns.append(time.perf_counter_ns() - t0)
         ref_cost.append(float(sol["cost"]))
 

@@ -10,7 +10,7 @@ import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -1077,20 +1077,25 @@ def _steady_current(th: Thermal, t: float, r: float) -> float:
     return 0.0 if p <= 0.0 or r <= 0.0 else math.sqrt(p / r)
 
 
-def mpc_residuals(
-    npm: _Npm,
-    th: Thermal,
-    s: dict[str, Any],
-    t: float,
-    mem: _Mem,
-    u_prev: float,
-    r: float,
-    setpoints: Sequence[float],
-    bias: float,
-    u: Sequence[float],
-    t_target: float,
-) -> tuple[Array, Array]:
+class MpcProblem(NamedTuple):
+    """What one MPC solve is given, in the order of the core's `Mpc.solve`: the model, the
+    thermal model and the settings, then T(k), the memory at k, u(k-1), R, the setpoints and
+    the output bias (core: the `Mpc` with its model and an `MpcInput`)."""
+
+    npm: _Npm
+    th: Thermal
+    s: dict[str, Any]
+    t: float
+    mem: _Mem
+    u_prev: float
+    r: float
+    setpoints: Sequence[float]
+    bias: float = 0.0
+
+
+def mpc_residuals(p: MpcProblem, u: Sequence[float], t_target: float) -> tuple[Array, Array]:
     """Residuals e of (2.37) (normalised) and J = de/dU (rows x nu), prediction (2.38)/(2.39)."""
+    npm, th, s, t, mem, u_prev, r, setpoints, bias = p
     nu, n1, n2, block = s["nu"], s["n1"], s["n2"], s["block"]
     m = mem.copy()
     dt = np.zeros(nu)
@@ -1240,19 +1245,9 @@ def _fault(s: dict[str, Any], status: str) -> dict[str, Any]:
     return {"u": u, "u_vec": [u] * s["nu"], "cost": math.nan, "iterations": 0, "status": status}
 
 
-def mpc_solve(
-    npm: _Npm,
-    th: Thermal,
-    s: dict[str, Any],
-    t: float,
-    mem: _Mem,
-    u_prev: float,
-    r: float,
-    setpoints: Sequence[float],
-    bias: float = 0.0,
-    t_hold: float = math.nan,
-) -> dict[str, Any]:
+def mpc_solve(p: MpcProblem, t_hold: float = math.nan) -> dict[str, Any]:
     """The LM MPC: (2.40) with the sign written out, box constraints by an active set."""
+    npm, th, s, t, mem, u_prev, r, setpoints, bias = p
     nu, u_min, u_max = s["nu"], s["u_min"], s["u_max"]
     used = setpoints[: s["n2"] + 1]
     finite = all(math.isfinite(v) for v in (t, u_prev, r, bias, *used))
@@ -1268,7 +1263,7 @@ def mpc_solve(
     t_term = t_target if math.isfinite(t_target) else t
 
     def evaluate(u: Array) -> tuple[float, Array, Array]:
-        e, jac = mpc_residuals(npm, th, s, t, mem, u_prev, r, setpoints, bias, u, t_term)
+        e, jac = mpc_residuals(p, u, t_term)
         return float(e @ e), jac.T @ jac, jac.T @ e
 
     if s["init"] == "hold":

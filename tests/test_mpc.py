@@ -112,9 +112,8 @@ def test_residuals_and_jacobian_match_reference(s, hist, t, u_prev, sp, bias, u,
     mem = set_history(mpc, hist)
     uv = u[: settings["nu"]]
     e, jac = mpc.residuals(t, u_prev, 2.0, sp, uv, t_target, bias)
-    e_ref, jac_ref = ref.mpc_residuals(
-        NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, sp, bias, uv, t_target
-    )
+    given = ref.MpcProblem(NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, sp, bias)
+    e_ref, jac_ref = ref.mpc_residuals(given, uv, t_target)
     assert len(e) == mpc.n_residuals == len(e_ref)
     scale = 1.0 + float(np.max(np.abs(e_ref)))
     assert np.allclose(e, e_ref, rtol=1e-9, atol=1e-12 * scale)
@@ -191,7 +190,9 @@ def test_solve_matches_reference_on_random_cases(preset):
         mem = set_history(mpc, c["hist"])  # type: ignore[arg-type]
         t = c["hist"][-1]  # type: ignore[index]
         a = mpc.solve(t, c["u_prev"], 2.0, c["sp"], c["bias"], trace=True)
-        b = ref.mpc_solve(NPM, THERMAL, s, t, mem, c["u_prev"], 2.0, [c["sp"]], c["bias"])
+        b = ref.mpc_solve(
+            ref.MpcProblem(NPM, THERMAL, s, t, mem, c["u_prev"], 2.0, [c["sp"]], c["bias"])
+        )
         assert s["u_min"] <= a["u"] <= s["u_max"]
         if diverged_on_a_tie(a["trace"], b["trace"]):
             ties += 1
@@ -222,7 +223,9 @@ def test_solve_matches_reference_for_random_settings(s, hist, t, u_prev, sp, ram
     # A held setpoint (the hold band applies) or a moving preview (it does not).
     sps = [sp + ramp * j for j in range(int(settings["n2"]) + 1)]  # type: ignore[call-overload]
     a = mpc.solve(t, u_prev, 2.0, sps, bias, trace=True)
-    b = ref.mpc_solve(NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, sps, bias)
+    b = ref.mpc_solve(
+        ref.MpcProblem(NPM, thermal(latent), mpc.settings, t, mem, u_prev, 2.0, sps, bias)
+    )
     assert 0.15 <= a["u"] <= 0.5 and all(0.15 <= v <= 0.5 for v in a["u_vec"])
     if not diverged_on_a_tie(a["trace"], b["trace"]):
         assert abs(a["u"] - b["u"]) <= 1e-6, (a, b)
@@ -242,8 +245,12 @@ def test_faults_are_a_status_with_u_min():
     ]:
         sol = mpc.solve(*args)
         assert sol["status"] == "invalid_input" and sol["u"] == 0.15, args
-        b = ref.mpc_solve(NPM, THERMAL, mpc.settings, args[0], NPM.init(40.0), *args[1:3],
-                          args[3] if isinstance(args[3], list) else [args[3]], args[4])  # fmt: skip
+        sps = args[3] if isinstance(args[3], list) else [args[3]]
+        b = ref.mpc_solve(
+            ref.MpcProblem(
+                NPM, THERMAL, mpc.settings, args[0], NPM.init(40.0), *args[1:3], sps, args[4]
+            )
+        )
         assert b["status"] == "invalid_input" and b["u"] == 0.15
     sol = mpc.solve(40.0, 0.2, 1e300, 0.02)
     assert sol["status"] == "non_finite" and sol["u"] == 0.15
@@ -329,13 +336,13 @@ def test_lm_reaches_the_bounded_least_squares_optimum():
         t = c["hist"][-1]  # type: ignore[index]
         sol = mpc.solve(t, c["u_prev"], 2.0, c["sp"], c["bias"])
         t_term = sol["t_target"]
-        args = (NPM, THERMAL, s, t, mem, c["u_prev"], 2.0, [c["sp"]], c["bias"])
+        given = ref.MpcProblem(NPM, THERMAL, s, t, mem, c["u_prev"], 2.0, [c["sp"]], c["bias"])
 
-        def fun(u: np.ndarray, args: tuple = args, t_term: float = t_term) -> np.ndarray:
-            return ref.mpc_residuals(*args, u, t_term)[0]
+        def fun(u: np.ndarray, given: ref.MpcProblem = given, t_term: float = t_term) -> np.ndarray:
+            return ref.mpc_residuals(given, u, t_term)[0]
 
-        def jac(u: np.ndarray, args: tuple = args, t_term: float = t_term) -> np.ndarray:
-            return ref.mpc_residuals(*args, u, t_term)[1]
+        def jac(u: np.ndarray, given: ref.MpcProblem = given, t_term: float = t_term) -> np.ndarray:
+            return ref.mpc_residuals(given, u, t_term)[1]
 
         def solve_from(x0: np.ndarray, fun=fun, jac=jac) -> float:
             x0 = np.clip(x0, lo + 1e-12, hi - 1e-12)
