@@ -81,8 +81,11 @@ def validate_config(
         context["period_s"] = daemon.period_s
     actuators = array("actuator", ActuatorConfig)
     sensors = array("sensor", SensorConfig)
+    # Only an array's tables: `actuator = 1.5` is already a problem above, not a traceback here.
     raw_tables = {
-        key: [(i, t) for i, t in enumerate(data.get(key) or []) if isinstance(t, Mapping)]
+        key: [(i, t) for i, t in enumerate(raw) if isinstance(t, Mapping)]
+        if isinstance(raw := data.get(key), list)
+        else []
         for key in ("actuator", "sensor")
     }
     problems += cross_check(None, raw_tables["actuator"], raw_tables["sensor"])

@@ -462,7 +462,11 @@ class SensorConfig(_Section):
 
 def _existing_file(value: Path, info: ValidationInfo) -> Path:
     path = _resolve(value, info)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as err:  # a name too long, a loop of links: is_file raises those
+        raise ValueError(f"cannot use {path}: {err.strerror or err}") from None
+    if not found:
         raise ValueError(f"file not found: {path}")
     return path
 

@@ -165,8 +165,11 @@ class RequestValidator:
         else:
             inside, unit, low, high = act.current_in_range, " A", act.u_min_a, act.u_max_a
         if not (inside(lo) and inside(hi)):
+            # A table the daemon read from a file gets no values back: the client may not be
+            # allowed to read that file (its extremes would leak it).
+            span = "goes" if "path" in rest else f"spans [{_fmt(lo)}, {_fmt(hi)}]{unit},"
             raise RefusalError(
-                f"traj: its {r.quantity} spans [{_fmt(lo)}, {_fmt(hi)}]{unit}, outside the "
-                f"configured range [{_fmt(low)}, {_fmt(high)}]{unit} of {act.name!r}"
+                f"traj: its {r.quantity} {span} outside the configured range "
+                f"[{_fmt(low)}, {_fmt(high)}]{unit} of {act.name!r}"
             )
         return TrajCommand(act.name, traj, r.quantity, r.id)

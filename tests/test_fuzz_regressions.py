@@ -1,0 +1,69 @@
+"""Every crash the fuzzers found (fuzz/README.md), kept as a plain test of the product: the input
+as the fuzzer first saw it (shortened where the rest did not matter) and what must happen
+instead."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from smactl.config import ConfigError, load_config, validate_config
+from smactl.loop.control import RequestValidator
+from smactl.loop.control.protocol import RefusalError
+
+from daemon_helpers import write_model
+
+SECRET = "7.31337"
+
+
+@pytest.fixture
+def validator(tmp_path: Path) -> RequestValidator:
+    config = validate_config(
+        {"daemon": {"log_dir": str(tmp_path)}, "actuator": [{"name": "left"}]}, base_dir=tmp_path
+    )
+    return RequestValidator(config)
+
+
+@pytest.mark.parametrize("quantity", ["strain", "current"])
+def test_traj_file_out_of_range_does_not_repeat_the_files_values(validator, tmp_path, quantity):
+    """fuzz `protocol`: `traj: its current spans [0.01, 7.31337] A, outside ...` gave the
+    client the extremes of a file the daemon read for it (one it may not read itself)."""
+    path = tmp_path / "private.csv"
+    path.write_text(f"0,0.01\n1,{SECRET}\n")
+    path.chmod(0o600)
+    request = {"cmd": "traj", "actuator": "left", "quantity": quantity, "kind": "file"}
+    with pytest.raises(RefusalError) as refused:
+        validator.command({**request, "path": str(path)})
+    assert "outside the configured range" in refused.value.reason
+    assert SECRET not in refused.value.reason and "0.01" not in refused.value.reason
+    # Inline samples are the client's own: their span is still said.
+    with pytest.raises(RefusalError, match=r"spans \[0.01, 7.31337\]"):
+        validator.command({**request, "samples": [[0, 0.01], [1, float(SECRET)]]})
+
+
+@pytest.mark.parametrize("value", ["1.5", "7", "true", "2020-01-01"])
+@pytest.mark.parametrize("key", ["actuator", "sensor"])
+def test_a_table_array_given_as_a_scalar_is_a_problem(tmp_path, key, value):
+    """fuzz `config`: `actuator = 1.5` ended `load_config` in `TypeError: 'float' object is
+    not iterable` (the duplicate-name check enumerated it)."""
+    path = tmp_path / "smactl.toml"
+    path.write_text(f"{key} = {value}\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    assert any(p.key == key and "array of tables" in p.reason for p in err.value.problems)
+
+
+@pytest.mark.parametrize("key", ["model", "calibration"])
+def test_a_file_name_too_long_is_a_problem(tmp_path, key):
+    """fuzz `config`: `model = "aaa...a"` (300 characters) ended `load_config` in `OSError:
+    [Errno 36] File name too long` from `Path.is_file`."""
+    table = "actuator" if key == "model" else "sensor"
+    path = tmp_path / "smactl.toml"
+    write_model(tmp_path / "model.json")
+    path.write_text(f'[[{table}]]\nname = "a1"\n{key} = "{"a" * 300}"\n')
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    [problem] = err.value.problems
+    assert problem.key == f"{table}[0].{key}"
+    assert "File name too long" in problem.reason
