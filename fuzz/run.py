@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from smactl_fuzz import NAMES, harness, target  # noqa: E402  (after the path is set)
+from smactl_fuzz import NAMES, harness, target
 
 
 def main(argv: list[str] | None = None) -> int:

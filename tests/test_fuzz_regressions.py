@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
+from daemon_helpers import write_model
 from smactl.config import ConfigError, load_config, validate_config
 from smactl.loop.control import RequestValidator
 from smactl.loop.control.protocol import RefusalError
-
-from daemon_helpers import write_model
+from smactl.model.files import ModelError, load_model
 
 SECRET = "7.31337"
 
@@ -67,3 +67,13 @@ def test_a_file_name_too_long_is_a_problem(tmp_path, key):
     [problem] = err.value.problems
     assert problem.key == f"{table}[0].{key}"
     assert "File name too long" in problem.reason
+
+
+def test_a_model_file_that_is_not_utf8_is_a_model_error(tmp_path):
+    """fuzz `model`: a model file with a byte that is not UTF-8 ended `load_model` in
+    `UnicodeDecodeError` (and its message would quote the byte)."""
+    path = write_model(tmp_path / "model.json")
+    path.write_bytes(b"\xb4" + path.read_bytes())
+    with pytest.raises(ModelError, match="not UTF-8 text") as err:
+        load_model(path)
+    assert "0xb4" not in str(err.value)

@@ -29,13 +29,12 @@ from typing import Any
 
 from hypothesis import strategies as st
 
+from daemon_helpers import write_model
 from smactl.config import ConfigError, Problem, load_config
 from smactl.config.schema import MODES, ActuatorConfig, DaemonConfig, DaqConfig, SensorConfig
 from smactl.loop.daemon.prepare import check as config_check
 from smactl_fuzz.harness import Target, canary_free, expect
 from smactl_fuzz.mutate import WEIRD, batches, damage, mutate_doc
-
-from daemon_helpers import write_model
 
 CANARY = "hunter2canary"
 #: Values a config key may take besides `mutate.WEIRD`: TOML's dates and times, backend names.
@@ -146,7 +145,9 @@ def toml_value(v: Any) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        return (
+            "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        )
     if isinstance(v, datetime.date | datetime.time):
         return v.isoformat()
     if isinstance(v, list):
@@ -160,11 +161,11 @@ def toml_value(v: Any) -> str:
 def toml_text(doc: Any) -> str:
     """A document as TOML: top-level scalars, `[table]`s and `[[array]]`s of tables (a key with
     no TOML form, None, is left out)."""
-    if not isinstance(doc, dict):
-        return f"x = {toml_value(doc)}\n"
     limit = sys.get_int_max_str_digits()
     sys.set_int_max_str_digits(0)
     try:
+        if not isinstance(doc, dict):
+            return f"x = {toml_value(doc)}\n"
         head, body = [], []
         for k, v in doc.items():
             if isinstance(v, dict):

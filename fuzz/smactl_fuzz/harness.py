@@ -3,7 +3,7 @@ generated inputs and records what came out, without stopping at the first failur
 
 A check runs the product on one input and returns a label for the outcome ("accepted",
 "refused", ...). It catches the product's documented error itself; anything else that escapes
-it (another exception type, or a `Violation` of the target's property: a leaked canary, a
+it (another exception type, or a `PropertyError` of the target's property: a leaked canary, a
 frame accepted with a bad CRC) is a crash, kept with the first input that caused it. An input
 that takes longer than `slow_s` is a crash too ("never a hang"); one that takes longer than
 `hang_s` ends the process with every thread's stack (faulthandler), since it would never
@@ -36,7 +36,7 @@ from hypothesis import strategies as st
 from smactl_fuzz.mutate import BATCH
 
 
-class Violation(AssertionError):
+class PropertyError(AssertionError):
     """The product answered, but broke the target's property (the message says how)."""
 
 
@@ -91,16 +91,19 @@ class Report:
         """Inputs per second."""
         return self.inputs / self.seconds if self.seconds > 0 else 0.0
 
-    def crash(self, kind: str, message: str, example: Any, tb: list[str]) -> None:
-        """Count one crash; keep its first example."""
-        where = tb[-1].strip().splitlines()[0] if tb else "?"
+    def crash(self, kind: str, message: str, example: Any, err: BaseException | None) -> None:
+        """Count one crash, keyed by its type and the line that raised it; keep its first
+        example and traceback."""
+        frames = traceback.extract_tb(err.__traceback__) if err is not None else []
+        where = f"{frames[-1].filename}:{frames[-1].lineno}" if frames else "-"
+        tb = traceback.format_exception(err) if err is not None else []
         key = (kind, where)
         if key in self.crashes:
             self.crashes[key].count += 1
         else:
             shown = repr(example)
             shown = shown if len(shown) <= 2000 else shown[:2000] + "..."
-            self.crashes[key] = Crash(kind, message[:500], shown, "".join(tb[-6:]))
+            self.crashes[key] = Crash(kind, message[:500], shown, "".join(tb[-8:]))
 
     def summary(self) -> str:
         """The run's figures, as `run.py` prints them and the README quotes them."""
@@ -125,13 +128,12 @@ def _feed(check: Check, report: Report, x: Any, slow_s: float) -> None:
     try:
         outcome = check(x)
     except Exception as err:  # the point: record every escape, keep going
-        tb = traceback.format_exception(err)
-        report.crash(type(err).__name__, str(err), x, tb)
+        report.crash(type(err).__name__, str(err), x, err)
         outcome = "crash"
     took = time.perf_counter() - start
     report.slowest_s = max(report.slowest_s, took)
     if took > slow_s:
-        report.crash("Slow", f"one input took {took:.2f} s (limit {slow_s} s)", x, [])
+        report.crash("Slow", f"one input took {took:.2f} s (limit {slow_s} s)", x, None)
     report.inputs += 1
     report.outcomes[outcome] += 1
 
@@ -206,18 +208,18 @@ def run(
             try:
                 target.finish(ctx, report)
             except Exception as err:
-                report.crash(type(err).__name__, str(err), "<after the run>", [])
+                report.crash(type(err).__name__, str(err), "<after the run>", err)
             report.seconds += time.perf_counter() - start_finish
     return report
 
 
 def expect(condition: bool, message: str) -> None:
-    """`Violation(message)` unless `condition`."""
+    """`PropertyError(message)` unless `condition`."""
     if not condition:
-        raise Violation(message)
+        raise PropertyError(message)
 
 
 def canary_free(text: str, canaries: Iterator[str] | tuple[str, ...], what: str) -> None:
-    """`Violation` if any canary string appears in `text` (a refusal that leaks a file)."""
+    """`PropertyError` if any canary string appears in `text` (a refusal that leaks a file)."""
     for c in canaries:
         expect(c not in text, f"{what} leaks {c!r}: {text[:300]!r}")

@@ -128,8 +128,9 @@ def requests(files: tuple[str, ...]) -> st.SearchStrategy[dict[str, Any]]:
             {"cmd": st.just(cmd), **required}, optional={**common, **optional}
         )
 
-    traj = st.tuples(req("traj", {}, {"quantity": st.sampled_from(["strain", "current"])}),
-                     _trajectory(files)).map(lambda p: {**p[0], **p[1]})
+    traj = st.tuples(
+        req("traj", {}, {"quantity": st.sampled_from(["strain", "current"])}), _trajectory(files)
+    ).map(lambda p: {**p[0], **p[1]})
     return st.one_of(
         req("set", {"strain": _number(-0.01, 0.05)}, {}),
         req("set", {"current_a": _number(0.1, 0.5)}, {}),
@@ -147,7 +148,7 @@ def variant(line: bytes, rng: random.Random) -> bytes:
     else byte by byte."""
     try:
         doc = json.loads(line)
-    except ValueError:
+    except (ValueError, RecursionError):
         return damage(line, rng)
     out = dumps(mutate_doc(doc, rng)).encode()
     return damage(out, rng) if rng.random() < 0.3 else out

@@ -31,6 +31,8 @@ def load_model(path: str | os.PathLike[str]) -> _core.Model:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ModelError(f"{p}: cannot read model file: {e.strerror or e}") from e
+    except UnicodeDecodeError:  # its message would quote a byte of the file
+        raise ModelError(f"{p}: cannot read model file: not UTF-8 text") from None
     return parse_model(text, source=str(p))
 
 
