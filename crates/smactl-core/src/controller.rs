@@ -544,6 +544,39 @@ mod nan_as_null {
     }
 }
 
+impl ControllerState {
+    /// What `Controller::new` guarantees, checked again for a state restored from a snapshot
+    /// (text from outside): settings that pass their own validation, the PID's and the EKF's
+    /// settings the controller's, physical thermal parameters, a finite estimate and command
+    /// within the limits. A snapshot breaking any of them is refused: its first step would
+    /// panic in `f64::clamp` or command outside the limits (found by tests/fuzz_props.rs).
+    fn check(&self) -> Result<(), Error> {
+        let s = &self.settings;
+        let refused = |what: &str| Error::Model(format!("controller snapshot: {what}"));
+        if s.validated()? != *s {
+            return Err(refused("settings disagree with their own validation"));
+        }
+        if self.pid.settings() != &s.pid || self.anpm.settings() != &s.ekf {
+            return Err(refused(
+                "the PID's or the EKF's settings are not the controller's",
+            ));
+        }
+        self.thermal.validate().map_err(Error::Model)?;
+        let r = s.convection_range;
+        let ok = self.t_est.is_finite()
+            && (0.0..=s.u_max_a).contains(&self.u_prev)
+            && self.bias.abs() <= s.bias_max
+            && (1.0 / r..=r).contains(&self.h_scale)
+            && self.correction_mean.is_finite();
+        if !ok {
+            return Err(refused(
+                "t_est, u_prev, bias, h_scale or correction_mean out of range",
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl From<Controller> for ControllerState {
     fn from(c: Controller) -> Self {
         c.state
@@ -553,6 +586,7 @@ impl From<Controller> for ControllerState {
 impl TryFrom<ControllerState> for Controller {
     type Error = Error;
     fn try_from(state: ControllerState) -> Result<Self, Error> {
+        state.check()?;
         Ok(Self {
             mpc: Mpc::new(state.settings.mpc)?,
             direction: state.anpm.offline().major_direction(),

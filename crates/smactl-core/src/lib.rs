@@ -37,3 +37,14 @@ pub mod thermal;
 pub mod train;
 
 pub use error::Error;
+
+/// The case count of a property whose default is `default`: `PROPTEST_CASES` when set (the long
+/// runs by hand, fuzz/README.md), so every property of the crate follows it.
+#[cfg(test)]
+pub(crate) fn proptest_cases(default: u32) -> proptest::test_runner::Config {
+    let cases = std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default);
+    proptest::test_runner::Config::with_cases(cases)
+}

@@ -238,7 +238,7 @@ fn to_input(m: &ClassicalPreisach, f: f64) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(crate::proptest_cases(256))]
 
     #[test]
     fn wiping_out_restores_the_trajectory_exactly(

@@ -574,7 +574,7 @@ fn inputs() -> impl Strategy<Value = Vec<(f64, f64)>> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(48))]
+    #![proptest_config(crate::proptest_cases(48))]
 
     /// Any input: no panic, nothing non-finite stored, P exactly symmetric and PSD, and a
     /// rejected update leaves the filter state bit-identical.

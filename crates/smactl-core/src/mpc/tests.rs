@@ -807,7 +807,7 @@ fn jacobian_carries_a_reversal_inside_the_prediction() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(crate::proptest_cases(256))]
 
     #[test]
     fn u_stays_within_bounds_and_solves_are_deterministic(

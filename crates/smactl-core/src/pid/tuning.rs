@@ -38,6 +38,12 @@ pub fn fit_fopdt(ts: f64, y: &[f64], du: f64) -> Result<Fopdt, Error> {
             "fit_fopdt: the response did not change".into(),
         ));
     }
+    // Finite samples and step can still overflow: y from -MAX to MAX, or a step of 1e-308.
+    if !(dy.is_finite() && (dy / du).is_finite()) {
+        return Err(Error::Numerical(format!(
+            "fit_fopdt: the gain {dy} / {du} is not a finite number"
+        )));
+    }
     let crossing = |frac: f64| -> Option<f64> {
         let level = frac;
         let mut prev = 0.0;

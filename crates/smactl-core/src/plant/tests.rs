@@ -573,7 +573,7 @@ fn starts_self_consistent_when_the_ambient_is_inside_the_window() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(crate::proptest_cases(64))]
     #[test]
     fn plant_never_panics_and_stays_bounded(
         steps in proptest::collection::vec((proptest::num::f64::ANY, proptest::num::f64::ANY), 1..40),
