@@ -15,16 +15,11 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
-from tempfile import TemporaryDirectory
 from typing import Any
 
 from hypothesis import strategies as st
 
-from smactl.config import Config
 from smactl.loop.control import RequestValidator
 from smactl.loop.control.protocol import RefusalError
 from smactl.loop.trajectory import MAX_SAMPLES, Table, TrajectoryError, parse_trajectory
@@ -54,21 +49,6 @@ _CELLS = (
     protocol.CANARY_NUMBER,
 )
 _SEPARATORS = (",", ";", "\t", " ", ",,", ", ")
-
-
-@dataclass(frozen=True)
-class Setup:
-    """The folder the file is written in, and a config for the request."""
-
-    folder: Path
-    config: Config
-
-
-@contextmanager
-def setup() -> Iterator[Setup]:
-    """A temporary folder and `protocol`'s two-actuator config."""
-    with protocol.setup() as s, TemporaryDirectory(prefix="smactl-fuzz-traj-") as tmp:
-        yield Setup(Path(tmp), s.config)
 
 
 def _row() -> st.SearchStrategy[str]:
@@ -108,9 +88,9 @@ def _table(t: Any) -> None:
     expect(all(b > a for a, b in zip(t.times, t.times[1:], strict=False)), "times not increasing")
 
 
-def make_check(s: Setup) -> Any:
-    """The check of one file's bytes (see the module doc)."""
-    path = s.folder / "traj.csv"
+def make_check(s: protocol.Setup) -> Any:
+    """The check of one file's bytes (see the module doc), written beside `protocol`'s files."""
+    path = Path(s.files[0]).parent / "traj.csv"
     validator = RequestValidator(s.config)
 
     def check(data: bytes) -> str:
@@ -139,6 +119,6 @@ def target() -> Target:
         doc=__doc__ or "",
         strategy=lambda s: batches(base, _variant),
         make_check=make_check,
-        setup=setup,
+        setup=protocol.setup,
         slow_s=5.0,
     )
