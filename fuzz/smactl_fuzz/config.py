@@ -9,7 +9,7 @@ it back (its canary); no check hangs.
 Inputs: configs built from the schema's own keys (`[daemon]`, `[daq]`, `[[actuator]]` with its
 `mpc`/`ekf`/`pid` tables, `[[sensor]]`), each key with a plausible value of its type; then
 mutated as a document (wrong types, non-finite and huge numbers, deep arrays, dates, missing and
-unknown keys) and written out as TOML, or damaged byte by byte.
+unknown keys) and written out as TOML, or damaged byte by byte; and arbitrary bytes.
 """
 
 from __future__ import annotations
@@ -232,7 +232,10 @@ def target() -> Target:
     return Target(
         name="config",
         doc=__doc__ or "",
-        strategy=lambda s: batches(documents(s).map(lambda d: toml_text(d).encode()), _variant),
+        strategy=lambda s: batches(
+            st.one_of(documents(s).map(lambda d: toml_text(d).encode()), st.binary(max_size=300)),
+            _variant,
+        ),
         make_check=make_check,
         setup=setup,
         slow_s=5.0,
