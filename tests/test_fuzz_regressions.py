@@ -4,14 +4,18 @@ instead."""
 
 from __future__ import annotations
 
+import json
+import signal
+import socket
 from pathlib import Path
 
 import pytest
 
-from daemon_helpers import write_model
+from daemon_helpers import DaemonProc, make_config, sim_actuator, write_model
 from smactl.config import ConfigError, load_config, validate_config
 from smactl.loop.control import RequestValidator
 from smactl.loop.control.protocol import RefusalError
+from smactl.mcaplog import decode_message, encode_message, read_log
 from smactl.model.files import ModelError, load_model
 
 SECRET = "7.31337"
@@ -77,3 +81,45 @@ def test_a_model_file_that_is_not_utf8_is_a_model_error(tmp_path):
     with pytest.raises(ModelError, match="not UTF-8 text") as err:
         load_model(path)
     assert "0xb4" not in str(err.value)
+
+
+#: JSON text may escape a lone surrogate (`\\udf72`); the string it gives has no UTF-8 form.
+SURROGATE_LINES = (
+    b'{"cmd": "status", "id": "\\u00fb|\\udf72"}',
+    b'{"cmd": "\\udc00"}',
+)
+
+
+def test_a_request_with_a_lone_surrogate_is_on_commands(tmp_path, sockdir, model_file):
+    """fuzz `daemon`: a request whose id (or cmd) held a lone surrogate was answered but never
+    logged: orjson refused the `/commands` message and the writer counted it unencodable."""
+    config = make_config(
+        tmp_path / "smactl.toml",
+        socket_path=sockdir / "s.sock",
+        log_dir=tmp_path / "logs",
+        actuators=[sim_actuator(model_file)],
+    )
+    d = DaemonProc(config, sockdir / "s.sock")
+    try:
+        d.wait_ready()
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.settimeout(10)
+            s.connect(str(sockdir / "s.sock"))
+            replies = []
+            for line in SURROGATE_LINES:
+                s.sendall(line + b"\n")
+                replies.append(json.loads(s.makefile("rb").readline()))
+        assert [r["ok"] for r in replies] == [False, False], replies  # both refused, both logged
+        assert d.stop(signal.SIGTERM) == 0
+    finally:
+        d.kill()
+    [log] = (tmp_path / "logs").glob("*.mcap")
+    logged = {m["request"]: m for m in read_log(log, ["/commands"]).topic("/commands")}
+    for line in SURROGATE_LINES:
+        assert line.decode() in logged, line
+    assert logged[SURROGATE_LINES[0].decode()]["id"] == "\u00fb|\\udf72"
+
+
+def test_the_log_encoder_writes_a_lone_surrogate_as_its_escape():
+    msg = {"t": 1.0, "id": "a\udf72", "request": "x"}
+    assert decode_message(encode_message(msg))["id"] == "a\\udf72"

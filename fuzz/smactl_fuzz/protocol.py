@@ -33,6 +33,7 @@ from smactl.config.schema import MODES
 from smactl.loop.control import RequestRecord, RequestValidator
 from smactl.loop.control.commands import ModeCommand, SetCommand, TrajCommand
 from smactl.loop.control.protocol import RefusalError, decode_request, reply, request_text
+from smactl.mcaplog import decode_message, encode_message
 from smactl.mcaplog.schemas import COMMAND
 from smactl_fuzz.harness import Target, canary_free, expect
 from smactl_fuzz.mutate import batches, damage, dumps, mutate_doc
@@ -197,10 +198,10 @@ _COMMANDS = jsonschema.Draft202012Validator(COMMAND)
 
 
 def _record(record: RequestRecord) -> None:
-    """The `/commands` message as the logger writes it (a None left out) is valid."""
+    """The `/commands` message is valid and the log's encoder writes it (a None left out)."""
     msg = {k: v for k, v in record.to_log(1.0).items() if v is not None}
     _COMMANDS.validate(msg)
-    json.dumps(msg, allow_nan=False)
+    decode_message(encode_message(msg))
 
 
 def make_check(s: Setup) -> Any:

@@ -12,9 +12,12 @@ import orjson
 
 
 def _finite(obj: Any) -> Any:
-    """Copy of `obj` with non-finite floats as None and NumPy values as plain Python."""
+    """Copy of `obj` with non-finite floats as None, NumPy values as plain Python, and a lone
+    surrogate in a string (JSON text can carry `"\\udf72"`, UTF-8 cannot) as its escape."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
+    if isinstance(obj, str):
+        return obj.encode("utf-8", "backslashreplace").decode("utf-8")
     if isinstance(obj, Mapping):
         return {str(k): _finite(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -42,7 +45,7 @@ def encode_message(msg: Mapping[str, Any]) -> bytes:
     msg = _present(msg)
     try:
         return orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)
-    except TypeError:  # non-str keys, NumPy values orjson does not take
+    except TypeError:  # non-str keys, NumPy values, lone surrogates orjson does not take
         return orjson.dumps(_present(_finite(msg)))
 
 
