@@ -48,7 +48,7 @@ mod state;
 #[cfg(test)]
 mod tests;
 
-pub use model::ClassicalPreisach;
+pub use model::{ClassicalPreisach, MAX_MAGNITUDE};
 pub use resample::resample_fods;
 pub use state::ClassicalState;
 

@@ -44,6 +44,12 @@ pub(super) fn tri(i: usize, j: usize) -> usize {
 }
 
 /// Checks that `levels` has at least two finite, strictly increasing values.
+/// Largest magnitude of a level or a table sample: far beyond any temperature or strain, and
+/// small enough that no difference of levels and no sum of the output's (at most `CAPACITY`)
+/// table differences overflows, so finite inputs give a finite output (a table of 1.8e308 gave
+/// `inf`: found by tests/fuzz_props.rs).
+pub const MAX_MAGNITUDE: f64 = 1e300;
+
 pub(super) fn validate_levels(levels: &[f64]) -> Result<(), Error> {
     if levels.len() < 2 {
         return Err(Error::InvalidInput(format!(
@@ -52,9 +58,9 @@ pub(super) fn validate_levels(levels: &[f64]) -> Result<(), Error> {
         )));
     }
     for (i, &l) in levels.iter().enumerate() {
-        if !l.is_finite() {
+        if !(l.is_finite() && l.abs() <= MAX_MAGNITUDE) {
             return Err(Error::InvalidInput(format!(
-                "levels[{i}] = {l} is not finite"
+                "levels[{i}] = {l} is not finite with |level| <= {MAX_MAGNITUDE:e}"
             )));
         }
         if i > 0 && l <= levels[i - 1] {
@@ -91,9 +97,9 @@ impl ClassicalPreisach {
                 )));
             }
             for (j, &v) in row.iter().enumerate() {
-                if !v.is_finite() {
+                if !(v.is_finite() && v.abs() <= MAX_MAGNITUDE) {
                     return Err(Error::InvalidInput(format!(
-                        "table[{i}][{j}] = {v} is not finite"
+                        "table[{i}][{j}] = {v} is not finite with |v| <= {MAX_MAGNITUDE:e}"
                     )));
                 }
                 samples.push(v);

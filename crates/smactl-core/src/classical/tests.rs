@@ -349,3 +349,19 @@ proptest! {
         prop_assert_eq!(s, s2);
     }
 }
+
+/// Found by fuzzing (tests/fuzz_props.rs): levels and samples at the edge of f64 gave an
+/// infinite output for finite inputs; they are refused now, and the largest allowed still gives
+/// a finite output.
+#[test]
+fn a_table_at_the_edge_of_f64_is_refused() {
+    let edge = vec![vec![f64::MAX], vec![f64::MAX, -f64::MAX]];
+    assert!(ClassicalPreisach::new(vec![2.2250738585072014e-308, f64::MAX], edge).is_err());
+    assert!(ClassicalPreisach::new(vec![-f64::MAX, 0.0], vec![vec![0.0], vec![0.0, 0.0]]).is_err());
+    let m = MAX_MAGNITUDE;
+    let model = ClassicalPreisach::new(vec![-m, m], vec![vec![m], vec![-m, m]]).unwrap();
+    let mut st = model.init_state(f64::INFINITY).unwrap();
+    for t in [f64::MAX, -m, m, 0.0, -f64::MAX, 1.0] {
+        assert!(model.step(&mut st, t).is_finite(), "at {t}");
+    }
+}
