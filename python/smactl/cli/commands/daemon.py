@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -190,8 +191,12 @@ def _clear(args: argparse.Namespace) -> int:
     """Sends `clear`, then waits in `status` for the loop's decision on this request."""
     try:
         with ControlClient(_socket(args), timeout=args.timeout) as client:
+            # An id no other clear has had: the decision is found in `status` by it, and a
+            # connection's own counter starts at 1 every time (the last clear's decision, still
+            # in `status`, would be taken for this one's).
+            rid = f"clear-{os.getpid()}-{time.time_ns()}"
             reply = client.call(
-                {"cmd": "clear", "actuator": args.actuator, "reason": args.reason or ""}
+                {"id": rid, "cmd": "clear", "actuator": args.actuator, "reason": args.reason or ""}
             )
             if not reply.get("ok"):
                 fail(f"refused: {reply.get('reason')}")
