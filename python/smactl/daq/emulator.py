@@ -5,8 +5,14 @@ A thread that receives `SMA_Command` and `SMA_HostHeartbeat` frames and sends
 first-order wire per channel: temperature `C dT/dt = i^2 R - G (T - T_a)` (the loss term of
 (2.18) with the Table 2.1 wire, without the h2 term), integrated exactly between ticks, and a
 smooth strain `eps_max * s((T - T_mid) / width)` (no hysteresis: this is a bus test fixture,
-not the plant). Like a real driver it switches every output off when the host heartbeat stops
-for its announced timeout.
+not the plant).
+
+It keeps the driver's side of the host contract (docs/drivers.md): every output off when no
+valid `SMA_HostHeartbeat` arrived for the `TimeoutMs` the last one announced, or when the host
+says it is stopping; off until a new heartbeat *and* then a new command (a command that arrives
+while the outputs are off is not obeyed, so a host that comes back drives nothing until it
+commands again); status bit 2 (`STATUS_HOST_TIMEOUT`) in its heartbeat while timed out. Each
+switch-off is recorded in `switch_offs` (when, why, the heartbeat it timed out after).
 
 Fault injection for tests: `silent` (send nothing), `skip(n)` (lose the next n measurement
 frames per channel: sequence gaps), `corrupt(n)` (send the next n with a wrong CRC), and
@@ -59,6 +65,19 @@ class WireParams:
         return self.strain_max / (1.0 + math.exp(-(temp_c - self.t_mid_c) / self.width_c))
 
 
+@dataclass(frozen=True, slots=True)
+class SwitchOff:
+    """One time the emulated driver switched its outputs off on its own (monotonic clock, s):
+    `reason` "timeout" (no host heartbeat for `timeout_s` since `last_heartbeat`) or
+    "stopping" (the host said so); `currents` those it was driving just before."""
+
+    at: float
+    reason: str
+    last_heartbeat: float
+    timeout_s: float
+    currents: tuple[float, ...]
+
+
 @dataclass(slots=True)
 class _Channel:
     current_a: float = 0.0
@@ -107,6 +126,10 @@ class DeviceEmulator:
         self._thread: threading.Thread | None = None
         self._host_deadline = -math.inf  # outputs off until the first host heartbeat
         self._host_stopping = False
+        self._host_seen = -math.inf
+        self._host_timeout_s = 0.0
+        self._was_on = False
+        self.switch_offs: list[SwitchOff] = []
         self._hb_seq = 0
         self._t_start = time.monotonic()
         self.silent = False
@@ -159,7 +182,10 @@ class DeviceEmulator:
 
     def outputs_on(self) -> bool:
         """False while the host heartbeat is missing or the host said it is stopping."""
-        return time.monotonic() < self._host_deadline and not self._host_stopping
+        return not self._host_timed_out() and not self._host_stopping
+
+    def _host_timed_out(self) -> bool:
+        return time.monotonic() >= self._host_deadline
 
     def command_seq_gaps(self, ch: int) -> int:
         """Lost command frames seen on channel `ch` (from the Seq counter)."""
@@ -207,7 +233,9 @@ class DeviceEmulator:
             return
         name, sig = decoded
         if name == HOST_HEARTBEAT:
-            self._host_deadline = time.monotonic() + sig["TimeoutMs"] / 1000.0
+            now = time.monotonic()
+            self._host_seen, self._host_timeout_s = now, sig["TimeoutMs"] / 1000.0
+            self._host_deadline = now + self._host_timeout_s
             self._host_stopping = int(sig["State"]) == STATE_STOPPING
         elif name == COMMAND:
             ch = int(sig["Channel"])
@@ -220,18 +248,34 @@ class DeviceEmulator:
                 if c.last_cmd_seq is not None and (seq - c.last_cmd_seq) & 0xFF != 1:
                     c.cmd_seq_gaps += ((seq - c.last_cmd_seq) & 0xFF) - 1
                 c.last_cmd_seq = seq
-                c.current_a = sig["Current"] if sig["Enable"] else 0.0
+                # Off (timed out, stopping): a command is not obeyed until the host is back.
+                c.current_a = sig["Current"] if sig["Enable"] and self.outputs_on() else 0.0
 
     def _integrate(self, dt: float) -> None:
         on = self.outputs_on()
         w = self.wire
         decay = math.exp(-dt * w.conductance_w_per_k / w.heat_capacity_j_per_k)
         with self._lock:
+            if self._was_on and not on:
+                self._switched_off()
+            self._was_on = on
             for c in self._ch:
                 if not on:
                     c.current_a = 0.0
                 steady = w.steady_c(c.current_a)
                 c.temp_c = steady + (c.temp_c - steady) * decay
+
+    def _switched_off(self) -> None:
+        """Record the switch-off (the outputs are zeroed by the caller)."""
+        self.switch_offs.append(
+            SwitchOff(
+                at=time.monotonic(),
+                reason="stopping" if self._host_stopping else "timeout",
+                last_heartbeat=self._host_seen,
+                timeout_s=self._host_timeout_s,
+                currents=tuple(c.current_a for c in self._ch),
+            )
+        )
 
     def _send(self, frame: can.Message) -> None:
         if not self.silent:
@@ -280,7 +324,7 @@ class DeviceEmulator:
 
     def _send_heartbeat(self) -> None:
         self._hb_seq = self._hb_seq + 1 & 0xFF
-        status = 0 if self.outputs_on() else STATUS_HOST_TIMEOUT
+        status = STATUS_HOST_TIMEOUT if self._host_timed_out() else 0
         uptime = int((time.monotonic() - self._t_start) * 1000) & 0xFFFFFF
         self._send(
             self.codec.encode(
