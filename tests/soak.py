@@ -66,6 +66,10 @@ class SoakSettings:
     #: Seconds between two actions (uniform in this range).
     gap_s: tuple[float, float] = (0.5, 2.0)
     kinds: tuple[str, ...] = tuple(KINDS)
+    #: The actions and their weights (`ACTIONS` by default).
+    actions: Mapping[str, int] = field(default_factory=lambda: dict(ACTIONS))
+    #: Actions done first, in this order, before the random ones (a short run's coverage).
+    first: tuple[str, ...] = ()
 
 
 def detect_s(kind: str) -> float:
@@ -494,6 +498,8 @@ class Soak:
         end = wall0 + self.s.duration_s
         crashed = None
         try:
+            for action in self.s.first:
+                getattr(self, f"act_{action}")()
             while time.monotonic() < end and self.d.alive():
                 self._one_action()
                 time.sleep(self.rng.uniform(*self.s.gap_s))
@@ -512,8 +518,8 @@ class Soak:
         return summary
 
     def _one_action(self) -> None:
-        names = sorted(ACTIONS)
-        action = self.rng.choices(names, weights=[ACTIONS[n] for n in names])[0]
+        names = sorted(self.s.actions)
+        action = self.rng.choices(names, weights=[self.s.actions[n] for n in names])[0]
         getattr(self, f"act_{action}")()
 
     def _final_status(self) -> dict[str, Any] | None:
