@@ -55,8 +55,11 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
     try:
         d.wait_ready()
         _wait(d, lambda a: a["command_a"] > 0.0)
+        nothing = d.cli("clear", "wire1", "--reason", "nothing yet")
+        assert nothing.returncode == 1 and "nothing latched" in nothing.stderr
         stale.touch()
         _wait(d, lambda a: a["fault"] == "sensor_stale")
+        # (each clear gets its own decision: the one before is still in `status`)
         refused = d.cli("clear", "wire1", "--reason", "too soon")
         assert refused.returncode == 1 and "cause is still present" in refused.stderr
         stale.unlink()
@@ -92,7 +95,8 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
     assert "wire checked, sensor reseated" in cleared["message"]
     assert cleared["uid"] == os.getuid()
     # The first run was killed: what it flushed before still reads (the refusal among it).
-    (refused,) = [e for e in read_log(first).topic("/events") if e["code"] == "clear_refused"]
+    nothing, refused = [e for e in read_log(first).topic("/events") if e["code"] == "clear_refused"]
+    assert "nothing yet" in nothing["message"] and "nothing latched" in nothing["message"]
     assert "too soon" in refused["message"] and "still present" in refused["message"]
     assert refused["uid"] == os.getuid()
 
