@@ -25,6 +25,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -112,7 +113,7 @@ class FaultInjector:
 # -- the daemon ---------------------------------------------------------------------------------
 
 
-class Daemon:
+class SoakDaemon:
     """`smactl run --config FILE` as a subprocess, its stderr to a file, and its socket."""
 
     def __init__(self, config: Path, sock: Path, stderr: Path) -> None:
@@ -302,6 +303,7 @@ class Soak:
         # AF_UNIX paths are short: the socket in its own folder under /tmp.
         sockdir = Path(f"/tmp/smactl-soak-{os.getpid()}-{s.seed}")
         sockdir.mkdir(mode=0o700, exist_ok=True)
+        self.sockdir = sockdir
         self.files = Files(s.out, sockdir / "s.sock")
         self.injector = FaultInjector(s.out / "ctl")
         self.values: dict[str, Any] = {}
@@ -334,7 +336,8 @@ class Soak:
     def act_traj(self) -> None:
         name = self.rng.choice(ACTUATORS)
         if self.modes[name] == "open-loop":
-            return self._drive(name)
+            self._drive(name)
+            return
         lo, hi = STRAIN_RANGE
         kind = self.rng.choice(["sine", "step", "ramp"])
         if kind == "sine":
@@ -345,7 +348,6 @@ class Soak:
         else:
             params = {"start": round(self.rng.uniform(lo, hi), 4), "end": 0.02, "duration_s": 5.0}
         self._request("traj", actuator=name, kind=kind, **params)
-        return None
 
     def act_mode(self) -> None:
         name = self.rng.choice(ACTUATORS)
@@ -358,7 +360,8 @@ class Soak:
         before = self.d.status()["reload"]["count"]
         self.d.proc.send_signal(signal.SIGHUP)
         info = self._wait(lambda st: st["reload"]["count"] > before, 20.0)["reload"]
-        if bool(info["ok"]) == expect_ok:
+        kept = "old config kept" in str(info["message"])
+        if bool(info["ok"]) == expect_ok and kept != expect_ok:
             if expect_ok:
                 self.counts.reloads_ok += 1
             else:
@@ -490,7 +493,7 @@ class Soak:
 
     def run(self) -> dict[str, Any]:
         self._write_good()
-        self.d = Daemon(self.files.config, self.files.sock, self.s.out / "daemon.stderr")
+        self.d = SoakDaemon(self.files.config, self.files.sock, self.s.out / "daemon.stderr")
         wall0 = time.monotonic()
         self.d.wait_ready()
         sampler = Sampler(self.d.proc.pid, self.s.rss_every_s)
@@ -509,6 +512,7 @@ class Soak:
         sampler.stop()
         died = not self.d.alive()
         code = self.d.stop()
+        shutil.rmtree(self.sockdir, ignore_errors=True)
         for kind in KINDS:
             self.injector.end(kind)
         summary = self._summary(time.monotonic() - wall0, sampler.samples, final, code, died)
