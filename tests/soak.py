@@ -780,7 +780,20 @@ def plot(summary: Mapping[str, Any], periods: list[tuple[float, float]], path: P
     ax1.set_ylabel("daemon RSS (MB)")
     ax1.set_xlabel("wall time (min)")
     ax1.set_title(f"soak, seed {summary['settings']['seed']}: RSS")
-    ax2.plot([t / 60 for t, _ in periods], [p / 1e3 for _, p in periods], ",", alpha=0.5)
+    ax2.plot([t / 60 for t, _ in periods], [p / 1e3 for _, p in periods], ",", alpha=0.4)
+    span = periods[-1][0] if periods else 0.0
+    bin_s = 60.0 if span > 600 else 10.0  # the longest period per bin, as a line
+    bins: dict[int, list[float]] = {}
+    for t, p in periods:
+        bins.setdefault(int(t // bin_s), []).append(p / 1e3)
+    ax2.plot(
+        [(b + 0.5) * bin_s / 60 for b in bins],
+        [max(v) for v in bins.values()],
+        "r-",
+        lw=1,
+        label=f"longest per {bin_s:g} s",
+    )
+    ax2.legend(loc="upper right")
     ax2.set_ylabel("period (ms)")
     ax2.set_xlabel("loop time (min)")
     ax2.set_yscale("log")
