@@ -255,6 +255,13 @@ def test_resistance_scales_the_measured_voltage() -> None:
     )
 
 
+def test_over_temperature_reads_the_measured_temperature() -> None:
+    f, twin = pair({"kind": "over_temperature", "actuator": "b", "value": 180.0})
+    got, want = run([f, twin], 3)[-1]
+    assert got.actuators["b"].temperature_measured_c == 180.0
+    assert got.actuators["a"] == want.actuators["a"]
+
+
 def test_a_fault_only_while_its_file_exists(tmp_path: Path) -> None:
     flag = tmp_path / "stale"
     f, twin = pair({"kind": "stale", "while_exists": str(flag)})

@@ -50,7 +50,6 @@ import test_daemon_latch
 import test_daemon_log_failure
 from fault_rig import DEVICE_TIMEOUT_MS, MODEL, TS, Periods, Rig, build
 from smactl import _core
-from smactl.daq.base import ActuatorSample
 from smactl.daq.can import Codec
 from smactl.runner.verify import HeatOnly
 
@@ -162,7 +161,7 @@ ROWS = [
     Row(
         "estimated over-temperature",
         "over_temperature",
-        actuator={"temp_max_c": 60.0},
+        actuator={"temp_max_c": 70.0},  # the estimate cut at 70 - temp_margin_c
         step={"can": {"current_a": 0.45}},
         breaks="hot",
     ),
@@ -245,16 +244,11 @@ class Run:
 
 
 def _cases() -> list[Any]:
-    out = []
-    for row in ROWS:
-        for backend in row.backends:
-            marks = []
-            if row.name == "measured over-temperature" and not hasattr(
-                ActuatorSample, "temperature_c"
-            ):
-                marks.append(pytest.mark.skip(reason="pending: ActuatorSample.temperature_c"))
-            out.append(pytest.param(row, backend, id=f"{row.name}-{backend}", marks=marks))
-    return out
+    return [
+        pytest.param(row, backend, id=f"{row.name}-{backend}")
+        for row in ROWS
+        for backend in row.backends
+    ]
 
 
 def _run(tmp_path: Path, row: Row, backend: str) -> Run:
@@ -285,7 +279,7 @@ def _run(tmp_path: Path, row: Row, backend: str) -> Run:
         end = warm + duration + 0.2  # the fault over, the latch standing
         rig.run_for(max(end - rig.daq.elapsed(), 0.2))
         if row.breaks == "hot":  # its cause is the estimate: wait until it has cooled
-            limit = float(row.actuator["temp_max_c"])
+            limit = rig.loop.limits[0].temperature_limit_c
             rig.run_until(lambda: rig.loop.state["w"].last["temperature_c"] < limit, 10.0)
         k_late = None
         if row.safe:
@@ -319,8 +313,8 @@ def _tee(log: Any, codes: list[str]) -> Any:
 def _detection(run: Run, row: Row, backend: str) -> int:
     """The period in which the fault's detection threshold is passed, from the log."""
     p, k = run.log, run.k_fault
-    if row.breaks == "hot":
-        limit = float(row.actuator["temp_max_c"])
+    if row.breaks == "hot":  # the estimate over its cut (temp_max_c - temp_margin_c)
+        limit = run.rig.loop.limits[0].temperature_limit_c
         found = p.first(lambda j: p.state[j]["temperature_c"] > limit, k)
         assert found is not None
         return found
@@ -427,7 +421,7 @@ def test_fault_matrix(tmp_path: Path, row: Row, backend: str) -> None:
     if row.name == "failed solve":  # the estimate never left the physical range
         assert all(15.0 < s["temperature_c"] < 150.0 for s in p.state)
     if row.name == "measured over-temperature":
-        assert "measured" in p.state[k_safe]["fault_detail"]
+        assert "measured temperature 200.0 C" in _event_at(p, row.code, k_seen)["message"]
     device = _check_device(run, row, k_safe) if backend == "can" else None
     print(
         f"MATRIX {row.name} | {backend} | pass | fault at {k_fault}, threshold {k_detect}, "

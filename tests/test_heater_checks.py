@@ -11,6 +11,7 @@ import pytest
 
 from broken_daq import TS, broken_loop, periods
 from smactl.config.load import validate_config
+from smactl.daq.fault import FaultBackend
 from smactl.runner import ControlLoop
 
 
@@ -185,3 +186,33 @@ def test_a_noisy_loose_sensor_is_caught_on_time(seed: int) -> None:
     first = next(i for i, o in enumerate(out) if o["fault"] == "no_response")
     expects = next(i for i, e in enumerate(expected) if abs(e - expected[0]) >= 0.003)
     assert first - expects <= round(TIMEOUT_S / TS) + 10, (first, expects)
+
+
+def _thermometer(daq: FaultBackend, c: float) -> None:
+    """The wire's thermometer reads `c` from now on (nan: it stops reading)."""
+    daq.end("over_temperature")
+    if math.isfinite(c):
+        daq.begin("over_temperature", value=c)
+
+
+def test_a_measured_temperature_over_its_limit_is_the_safe_state_until_it_cools() -> None:
+    loop, daq, events = broken_loop({"temperature_measured_max_c": 90.0}, latching=True)
+    _thermometer(daq, 70.0)
+    assert periods(loop, 30)[-1]["fault"] == "none"
+    _thermometer(daq, 95.0)  # the wire is hotter than the estimate says
+    out = periods(loop, 5)
+    assert all(o["fault"] == "over_temperature" and o["command_a"] == 0.0 for o in out)
+    assert out[0]["temperature_measured_c"] == 95.0
+    (e,) = [e for e in events if e["code"] == "over_temperature"]
+    assert "measured temperature 95.0 C, limit 90 C" in e["message"]
+    why = loop.clear("w")
+    assert why is not None and "still present: over_temperature" in why
+    _thermometer(daq, math.nan)  # a thermometer that stops reading does not hold the wire
+    periods(loop, 2)
+    assert loop.clear("w") is None
+
+
+def test_without_a_measured_limit_the_estimate_limit_applies_to_the_measurement() -> None:
+    loop, daq, _ = broken_loop()
+    _thermometer(daq, loop.limits[0].temperature_limit_c + 1.0)
+    assert periods(loop, 3)[-1]["fault"] == "over_temperature"

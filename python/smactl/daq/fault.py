@@ -38,7 +38,8 @@ loop must find it from the readings, exceptions and timing alone. The kinds (`KI
 - `loose_sensor`: the strain stuck at its value before the fault, plus noise of `noise` RMS
   (2e-4, seeded by `seed`);
 - `resistance`: the measured voltage times `value` (10), so V/I leaves its band;
-- `over_temperature`: the measured wire temperature reads `value` (200 C).
+- `over_temperature`: the measured wire temperature (`temperature_measured_c`) reads `value`
+  (200 C).
 
 `read_error`, `slow_read`, `clock_jump` and `clock_back` act on the whole DAQ (`actuator` is
 refused for them). Several faults may be active at once; they apply in the order given.
@@ -236,7 +237,7 @@ class _Fault:
 
 
 #: The measured values of a reading (what a frozen or dead channel changes).
-MEASURED = ("strain", "current_a", "voltage_v")
+MEASURED = ("strain", "current_a", "voltage_v", "temperature_measured_c")
 
 
 def _measured(
@@ -423,5 +424,5 @@ class FaultBackend:
         if kind == "resistance":
             return replace(a, voltage_v=a.voltage_v * v)
         if kind == "over_temperature":
-            return _measured(a, lambda _: v, ("temperature_c",))
+            return replace(a, temperature_measured_c=v)
         return a  # command-side kinds leave the reading alone

@@ -18,7 +18,9 @@ implausible are refused too (`sensor_frozen`; off by default, since quantised ch
 Heater check: where the DAQ measures the wire's voltage and current, a resistance V/I outside the
 configured band is refused (`resistance_out_of_band`: an open or shorted wire, a loose lead);
 without a configured band, one outside a tenth to ten times the model's is (an implausible
-measurement must not reach the thermal estimate).
+measurement must not reach the thermal estimate). Where it measures the wire's temperature, a
+reading above `temperature_measured_max_c` is refused (`over_temperature`); the core cuts on the
+estimate (`temperature_limit_c`) always.
 """
 
 from __future__ import annotations
@@ -67,6 +69,12 @@ class ActuatorSpec:
     response_timeout_s: float | None = None
     #: The smallest expected strain change that is judged.
     response_min_strain: float = 0.003
+    #: A measured wire temperature (where the DAQ measures one) above this (C) is refused
+    #: (`over_temperature`); None: the controller's estimate limit.
+    temperature_measured_max_c: float | None = None
+    #: After a cleared fault the command's cap ramps from 0 to `u_max_a` over this long (s) from
+    #: the first driven period; 0: no ramp.
+    clear_ramp_s: float = 0.0
 
 
 @dataclass
@@ -100,6 +108,10 @@ class Limits:
     resistance_band_ohm: tuple[float, float] = (0.0, math.inf)
     #: Where the band comes from, for the refusal's detail ("": configured).
     resistance_band_note: str = ""
+    #: Limit of a measured temperature (C).
+    temperature_measured_max_c: float = math.inf
+    #: Highest current the controller commands (A), the top of the ramp after a clear.
+    u_max_a: float = math.inf
 
 
 def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
@@ -112,6 +124,7 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
         k = PLAUSIBLE_RESISTANCE_FACTOR
         band = (r / k, r * k)
         note = f"; unset: {1 / k:g} to {k:g} times the model's {r:g} ohm"
+    measured = spec.temperature_measured_max_c
     return Limits(
         stale,
         s["strain_valid_min"],
@@ -121,6 +134,8 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
         spec.frozen_after_s,
         band,
         note,
+        s["temperature_limit_c"] if measured is None else measured,
+        s["u_max_a"],
     )
 
 
@@ -204,6 +219,11 @@ def check_reading(
         return "sensor_stale", f"last reading {age:.3f} s old (limit {lim.stale_after_s:g} s)"
     if clock is not None:
         return clock
+    hot = a.temperature_measured_c
+    if hot > lim.temperature_measured_max_c:  # nan (not measured) compares false
+        return "over_temperature", (
+            f"measured temperature {hot:.1f} C, limit {lim.temperature_measured_max_c:g} C"
+        )
     if not math.isfinite(a.strain):
         return "sensor_non_finite", f"strain reads {a.strain}"
     if not lim.strain_valid_min <= a.strain <= lim.strain_valid_max:
