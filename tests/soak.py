@@ -25,6 +25,7 @@ import json
 import math
 import os
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -544,6 +545,7 @@ class Soak:
         log, self.periods = check_log(
             logs[-1], self.injector.journal(), self.counts.episodes, self.s.period_s
         )
+        log.update(daemon_counts(self.s.out / "daemon.stderr"))
         eps = self.counts.episodes
         answered = [e for e in eps if e["answered"] and e.get("log_ok")]
         return {
@@ -559,6 +561,7 @@ class Soak:
                 "answered": len(answered),
                 "by_kind": _by_kind(eps),
                 "unanswered": [e for e in eps if e not in answered],
+                "episodes": eps,
             },
             "reloads": {
                 "ok": self.counts.reloads_ok,
@@ -617,6 +620,8 @@ def _windows(journal: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for rec in journal:
         if rec["on"]:
             open_[rec["kind"]] = {**rec, "t_on": rec["t"], "t_off": math.inf}
+            if "period" in rec:
+                open_[rec["kind"]]["period"] = rec["period"]
         elif rec["kind"] in open_:
             w = open_.pop(rec["kind"])
             w["t_off"] = rec["t"]
@@ -684,6 +689,7 @@ def check_log(
         "messages_validated": validated,
         "periods": len(loops),
         "overruns": sum(bool(m["overrun"]) for m in loops),
+        "overruns_outside_slow_faults": _overruns(loops, windows),
         "skipped": sum(int(m["skipped"]) for m in loops),
         "log_dropped": max((int(m["log_dropped"]) for m in loops), default=0),
         "gaps": _gaps(loops, windows, period_s),
@@ -702,7 +708,9 @@ def _check_episode(ep: dict[str, Any], w: dict[str, Any], log: Periods, period_s
     if w["kind"] != ep["kind"]:
         problems.append(f"journal window {w['kind']} for episode {ep['kind']}")
     ep["t_on"], ep["t_off"] = w["t_on"], w["t_off"]
-    k_on = log.period_at(w["t_on"])
+    # The period the backend saw the fault in (by its reads; its time, in a failed read's
+    # period, is only the loop's guess).
+    k_on = w.get("period", log.period_at(w["t_on"] - 0.5 * period_s))
     allowed = math.ceil(detect_s(ep["kind"]) / period_s + 1e-9) + 2
     ep["detect_periods"] = {}
     for name in ep["actuators"]:
@@ -722,6 +730,20 @@ def _check_episode(ep: dict[str, Any], w: dict[str, Any], log: Periods, period_s
             problems.append(f"{name}: {len(driven)} periods driven while latched ({driven[:3]})")
     ep["log_problems"] = problems
     ep["log_ok"] = not problems
+
+
+def daemon_counts(stderr: Path) -> dict[str, int | None]:
+    """The periods and log messages the daemon counted itself, from its last line."""
+    m = re.search(r"stopped: (\d+) periods.*\((\d+) messages, (\d+) dropped\)", stderr.read_text())
+    if m is None:
+        return {"daemon_periods": None, "daemon_messages": None}
+    return {"daemon_periods": int(m[1]), "daemon_messages": int(m[2])}
+
+
+def _overruns(loops: list[dict[str, Any]], windows: list[dict[str, Any]]) -> int:
+    """Overruns outside the slow-read faults (those overrun by design): the machine's load."""
+    slow = [(w["t_on"], w["t_off"] + 1.0) for w in windows if w["kind"] == "slow"]
+    return sum(bool(m["overrun"]) and not any(a <= m["t"] <= b for a, b in slow) for m in loops)
 
 
 def _unplanned(
@@ -744,14 +766,15 @@ def _unplanned(
 
 def _gaps(loops: list[dict[str, Any]], windows: list[dict[str, Any]], period_s: float) -> dict:
     """Periods missing from `/loop`: consecutive messages further apart in loop time than the
-    daemon's own `period_us` of the later one says (by more than half a period). Inside a
+    daemon's own `period_us` of the later one says, by most of a period (the loop's time is
+    the sample's, read a little after the period began: that jitter is not a gap). Inside a
     read-failure window the loop's time is guessed (a period a period), so those are counted
     apart. Also the periods that began late by more than a period (the machine's load)."""
     guessed = [(w["t_on"], w["t_off"] + 1.0) for w in windows if w["kind"] in DAQ_DOWN]
     unexplained, by_fault, longest = 0, 0, 0.0
     for prev, m in itertools.pairwise(loops):
         dt = m["t"] - prev["t"]
-        if m["period_us"] is None or dt - m["period_us"] / 1e6 <= 0.5 * period_s:
+        if m["period_us"] is None or dt - m["period_us"] / 1e6 <= 0.9 * period_s:
             continue
         if any(a <= m["t"] <= b for a, b in guessed):
             by_fault += 1
@@ -821,6 +844,12 @@ def verdict(summary: Mapping[str, Any]) -> list[str]:
         out.append(f"the soak's driver stopped: {summary['driver_error']}")
     if not log["complete"] or not log["messages_validated"]:
         out.append("the log is not complete and valid")
+    counted = (log.get("daemon_periods"), log.get("daemon_messages"))
+    if counted != (log["periods"], log["messages_validated"]):
+        out.append(
+            f"the daemon counted {counted} periods and messages, the log holds "
+            f"{(log['periods'], log['messages_validated'])}"
+        )
     if log["gaps"]["unexplained"] or log["log_dropped"] or log["loop_errors"]:
         out.append(f"log gaps {log['gaps']}, {log['log_dropped']} dropped, loop errors")
     if log["min_command_a"] < 0.0 or log["max_command_a"] > U_MAX_LIMIT:

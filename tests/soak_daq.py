@@ -18,10 +18,11 @@ A fault is on while the file `CONTROL_DIR/KIND` exists; its text names the actua
 - `command_error`: `command()` raises (the link to the driver is down); the driver's own
   watchdog (`watchdog_s`, the contract of docs/plugins.md) zeroes its outputs -> `daq_error`
 
-Every switch it sees (on or off) is appended to `CONTROL_DIR/journal.jsonl` with the loop's time
-of that period (the returned sample's time since the first read, as the daemon's `t`), so the
-soak finds when each fault really began. `diagnostics()` shows the currents the simulated
-driver applies now.
+Every switch it sees (on or off) is appended to `CONTROL_DIR/journal.jsonl` with the index of
+the period it began in (the daemon reads once a period: the n-th `read()` is period n) and the
+loop's time then (the sample's time since the first read, the daemon's `t`; a failed read's
+period has a time the loop guesses), so the soak finds when each fault really began.
+`diagnostics()` shows the currents the simulated driver applies now.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ class Faulty:
         self.applied: dict[str, float] = {}
         self.last_delivered = time.monotonic()
         self.back_by = 0.0
+        self.reads = 0  # read() calls so far: the daemon's period index
 
     def open(self, actuators: Sequence[str], sensors: Sequence[str] = ()) -> None:
         self.sim.open(actuators, sensors)
@@ -104,11 +106,17 @@ class Faulty:
             assert self.t0 is not None
             with open(self.dir / JOURNAL, "a") as f:
                 for rec in changes:
-                    f.write(json.dumps({**rec, "t": t - self.t0}) + "\n")
+                    f.write(json.dumps({**rec, "t": t - self.t0, "period": self.reads}) + "\n")
 
     # -- DaqBackend ----------------------------------------------------------------------------
 
     def read(self) -> Sample:
+        try:
+            return self._read()
+        finally:
+            self.reads += 1
+
+    def _read(self) -> Sample:
         fresh = self.sim.read()
         if self.t0 is None:
             self.t0 = fresh.t
