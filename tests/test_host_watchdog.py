@@ -9,8 +9,9 @@ that crosses processes: python-can's `udp_multicast` on an IPv6 *interface-local
 (`ff11::/16`, scope 1: delivered on this host only, never sent on a network; hop limit 0) and
 a port of this test's own (so that parallel runs do not meet). The `virtual` bus lives inside
 one process; a socketcan `vcan` needs a kernel module this sandbox does not have ("Unknown
-device type"). Every timing is the emulator's own record of what it did (`switch_offs`) and the
-frames it sent, or counted in command frames (one per period), never the daemon's wall clock.
+device type"). Every timing on the device's side is the emulator's own record of what it did
+(`switch_offs`, on this process's monotonic clock) and the order of the frames it sent; on the
+host's side, the daemon's `stopping` event. Nothing is read off the daemon's wall clock.
 """
 
 from __future__ import annotations
