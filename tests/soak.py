@@ -104,7 +104,7 @@ class FaultInjector:
         (self.dir / kind).unlink(missing_ok=True)
 
     def journal(self) -> list[dict[str, Any]]:
-        """Every switch the backend saw: kind, on, loop time `t`, actuator."""
+        """Every switch the backend saw: kind, on, actuator, loop time `t`, `period` index."""
         path = self.dir / JOURNAL
         if not path.exists():
             return []
