@@ -232,10 +232,14 @@ proptest! {
 }
 
 /// Found by fuzzing (tests/fuzz_props.rs): finite samples and a finite step whose gain
-/// overflows (a step of 2e-308) gave `Ok` with an infinite gain.
+/// overflows (a step of 2e-308), or a period of f64::MAX, gave `Ok` with an infinite gain or
+/// time constant.
 #[test]
 fn fit_fopdt_refuses_a_gain_that_is_not_finite() {
     let e = fit_fopdt(1e-308, &[f64::MAX, f64::MAX, 0.0], 2.2250738585072014e-308).unwrap_err();
     assert!(e.to_string().contains("not a finite number"), "{e}");
     assert!(fit_fopdt(0.1, &[-f64::MAX, 0.0, f64::MAX], 1.0).is_err());
+    let y = [f64::MAX, f64::MAX, 2.2250738585072014e-308];
+    let e = fit_fopdt(f64::MAX, &y, f64::MAX).unwrap_err();
+    assert!(e.to_string().contains("not finite"), "{e}");
 }

@@ -71,9 +71,16 @@ pub fn fit_fopdt(ts: f64, y: &[f64], du: f64) -> Result<Fopdt, Error> {
             "fit_fopdt: non-positive time constant (t28 = {t28}, t63 = {t63})"
         )));
     }
-    Ok(Fopdt {
+    let fit = Fopdt {
         gain: dy / du,
         tau,
         dead_time: (t63 - tau).max(0.0),
-    })
+    };
+    // A period near f64::MAX overflows the times the same way.
+    if !(fit.tau.is_finite() && fit.dead_time.is_finite()) {
+        return Err(Error::Numerical(format!(
+            "fit_fopdt: the fit is not finite: {fit:?}"
+        )));
+    }
+    Ok(fit)
 }
