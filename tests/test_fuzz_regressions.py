@@ -15,6 +15,7 @@ from daemon_helpers import DaemonProc, make_config, sim_actuator, write_model
 from smactl.config import ConfigError, load_config, validate_config
 from smactl.loop.control import RequestValidator
 from smactl.loop.control.protocol import RefusalError
+from smactl.loop.daemon.prepare import check as config_check
 from smactl.mcaplog import decode_message, encode_message, read_log
 from smactl.model.files import ModelError, load_model
 
@@ -123,3 +124,20 @@ def test_a_request_with_a_lone_surrogate_is_on_commands(tmp_path, sockdir, model
 def test_the_log_encoder_writes_a_lone_surrogate_as_its_escape():
     msg = {"t": 1.0, "id": "a\udf72", "request": "x"}
     assert decode_message(encode_message(msg))["id"] == "a\\udf72"
+
+
+def test_config_check_of_a_socket_dir_name_too_long_is_a_problem(tmp_path, model_file):
+    """fuzz `config` (seed 2): `socket = "/tmp999...9/s.sock"` (a directory name of 300
+    characters) ended `smactl config check` in `OSError: [Errno 36] File name too long` from
+    `Path.exists`."""
+    socket_path = Path("/tmp" + "9" * 300) / "s.sock"
+    config = make_config(
+        tmp_path / "smactl.toml",
+        socket_path=socket_path,
+        log_dir=tmp_path / "logs",
+        actuators=[sim_actuator(model_file)],
+    )
+    with pytest.raises(ConfigError) as err:
+        config_check(config)
+    reasons = [p.reason for p in err.value.problems if p.key == "daemon.socket"]
+    assert any("File name too long" in r for r in reasons), err.value.problems

@@ -83,7 +83,11 @@ def socket_problems(path: Path) -> list[Problem]:
 
 
 def _socket_dir_reason(d: Path) -> str | None:
-    if not d.exists():
+    try:
+        exists = d.exists()
+    except OSError as err:  # a name too long: `exists` raises it
+        return f"cannot reach {d}: {err.strerror or err}"
+    if not exists:
         return writable_dir(d)
     try:
         check_dir(d)
