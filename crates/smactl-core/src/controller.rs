@@ -24,7 +24,7 @@ use crate::model::ModelFile;
 use crate::mpc::{Mpc, MpcInput, MpcSettings};
 use crate::pid::{Pid, PidSettings};
 use crate::preisach::{Memory, Npm};
-use crate::thermal::ThermalParams;
+use crate::thermal::{InputKind, ThermalParams};
 use serde::{Deserialize, Serialize};
 
 /// How the current is chosen.
@@ -440,8 +440,12 @@ crate::record::step_output! {
     /// computes; see [`crate::record`]).
     #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
     pub struct StepOutput {
-        /// The current to apply (0 in the safe state).
+        /// The command to apply (0 in the safe state), in the input's unit: the current (A)
+        /// for the current input, else a voltage (V), a PWM duty (0..1) or a power (W).
         command_a: f64 = 0.0 => Number, "A", false, Control, true;
+        /// Electrical power the command delivers into the step's resistance by the model's
+        /// drive, W (NaN for the current input, whose logs keep their fields).
+        power_w: f64 = f64::NAN => Number, "W", true, Control, false;
         /// The model's prediction of y(k) before adapting to it (one step ahead).
         strain_pred: f64 = f64::NAN => Number, "", true, State, true;
         /// EKF prior innovation, measured - predicted strain (NaN when not updated).
@@ -566,6 +570,12 @@ impl ControllerState {
             ));
         }
         self.thermal.validate().map_err(Error::Model)?;
+        if self.thermal.input.kind == InputKind::Pwm && s.u_max_a > 1.0 {
+            return Err(Error::InvalidInput(format!(
+                "controller: a pwm input's u_max_a is a duty, at most 1, got {}",
+                s.u_max_a
+            )));
+        }
         let r = s.convection_range;
         let ok = self.t_est.is_finite()
             && (0.0..=s.u_max_a).contains(&self.u_prev)
@@ -834,6 +844,9 @@ impl Controller {
             out.command_a = self.state.current_cap_a;
         }
         self.state.u_prev = out.command_a;
+        if !self.state.thermal.input.is_current() {
+            out.power_w = self.state.thermal.input.power(out.command_a, r);
+        }
         out
     }
 

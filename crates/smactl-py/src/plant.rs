@@ -137,32 +137,46 @@ impl PyPlant {
         params_dict(py, self.inner.params())
     }
 
-    /// Advances by `dt` s at `current_a` A and returns the sample (a dict). A non-finite
-    /// current counts as 0 A and sets `input_fault`.
+    /// Advances by `dt` s at input `current_a` (A for the default current drive; V, a duty
+    /// of `supply_v` or W for `input` "voltage", "pwm", "power") and returns the sample (a
+    /// dict). A non-finite input counts as 0 and sets `input_fault`.
+    #[pyo3(signature = (current_a, dt, input="current", supply_v=0.0))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         current_a: f64,
         dt: f64,
+        input: &str,
+        supply_v: f64,
     ) -> Result<Bound<'py, PyDict>> {
-        let s = self.inner.step(current_a, dt);
+        let d = crate::thermal::drive(input, supply_v)?;
+        let s = self.inner.step_drive(d, current_a, dt);
         sample_dict(py, &s)
     }
 
-    /// One step of `dt` per current (a sequence or a 1-D float array), with the GIL
-    /// released; returns a dict of NumPy arrays, one per sample field.
+    /// One step of `dt` per input (a sequence or a 1-D float array; the drive as in `step`),
+    /// with the GIL released; returns a dict of NumPy arrays, one per sample field.
+    #[pyo3(signature = (currents, dt, input="current", supply_v=0.0))]
     fn run<'py>(
         &mut self,
         py: Python<'py>,
         currents: &Bound<'py, PyAny>,
         dt: f64,
+        input: &str,
+        supply_v: f64,
     ) -> Result<Bound<'py, PyDict>> {
+        let drive = crate::thermal::drive(input, supply_v)?;
         let currents: Vec<f64> = match currents.extract::<PyReadonlyArray1<'py, f64>>() {
             Ok(a) => a.as_array().iter().copied().collect(),
             Err(_) => currents.extract()?,
         };
         let inner = &mut self.inner;
-        let samples = py.detach(|| inner.run(&currents, dt));
+        let samples = py.detach(|| {
+            currents
+                .iter()
+                .map(|&u| inner.step_drive(drive, u, dt))
+                .collect::<Vec<_>>()
+        });
         let d = PyDict::new(py);
         let column = |f: fn(&PlantSample) -> f64| -> Vec<f64> { samples.iter().map(f).collect() };
         d.set_item("t", PyArray1::from_vec(py, column(|s| s.t)))?;

@@ -2,7 +2,7 @@
 
 use crate::errors::{BindError, Result};
 use pyo3::prelude::*;
-use smactl_core::thermal::ThermalParams;
+use smactl_core::thermal::{Drive, ThermalParams};
 use smactl_core::Error;
 
 /// Thermal parameters of one wire (Table 2.1 by default) and the model built on them.
@@ -17,7 +17,7 @@ impl PyThermalParams {
     #[new]
     #[pyo3(signature = (mass_g=0.03166, cp_j_per_g_k=0.8368, length_m=0.1, diameter_m=0.254e-3,
                         ambient_c=21.0, h0=55.0, h2=6e-5, resistance_ohm=2.0,
-                        latent_heat_j_per_g=0.0))]
+                        latent_heat_j_per_g=0.0, input="current", supply_v=0.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         mass_g: f64,
@@ -29,6 +29,8 @@ impl PyThermalParams {
         h2: f64,
         resistance_ohm: f64,
         latent_heat_j_per_g: f64,
+        input: &str,
+        supply_v: f64,
     ) -> Result<Self> {
         let inner = ThermalParams {
             mass_g,
@@ -40,6 +42,7 @@ impl PyThermalParams {
             h2,
             resistance_ohm,
             latent_heat_j_per_g,
+            input: drive(input, supply_v)?,
         };
         inner
             .validate()
@@ -90,6 +93,50 @@ impl PyThermalParams {
     #[getter]
     fn latent_heat_j_per_g(&self) -> f64 {
         self.inner.latent_heat_j_per_g
+    }
+
+    /// The input kind: "current", "voltage", "pwm" or "power".
+    #[getter]
+    fn input(&self) -> &'static str {
+        self.inner.input.kind.as_str()
+    }
+    /// Supply voltage of a PWM input, V (0 for the other kinds).
+    #[getter]
+    fn supply_v(&self) -> f64 {
+        self.inner.input.supply_v
+    }
+    /// The unit of the input: "A", "V", "duty" or "W".
+    #[getter]
+    fn input_unit(&self) -> &'static str {
+        self.inner.input.kind.unit()
+    }
+
+    /// The same wire driven by another input (`supply_v` for "pwm").
+    #[pyo3(signature = (input, supply_v=0.0))]
+    fn with_input(&self, input: &str, supply_v: f64) -> Result<Self> {
+        Ok(Self {
+            inner: self.inner.with_input(drive(input, supply_v)?),
+        })
+    }
+
+    /// Electrical power (W) the input `u` delivers into `r` ohm.
+    fn power(&self, u: f64, r: f64) -> f64 {
+        self.inner.input.power(u, r)
+    }
+
+    /// dP/du at `u`, `r`.
+    fn dpower_du(&self, u: f64, r: f64) -> f64 {
+        self.inner.input.dpower_du(u, r)
+    }
+
+    /// The input that delivers `p` W into `r` ohm.
+    fn input_for_power(&self, p: f64, r: f64) -> f64 {
+        self.inner.input.input_for_power(p, r)
+    }
+
+    /// The current (A) through `r` that delivers the same power as the input `u`.
+    fn equivalent_current(&self, u: f64, r: f64) -> f64 {
+        self.inner.input.equivalent_current(u, r)
     }
 
     /// The share of a heat-only step `dt_free` the wire keeps while its strain moves by `dy`
@@ -146,6 +193,11 @@ impl PyThermalParams {
     fn __eq__(&self, other: &Self) -> bool {
         self.inner == other.inner
     }
+}
+
+/// The drive named `kind` with `supply_v` (PWM only), or an `InvalidInputError` naming it.
+pub fn drive(kind: &str, supply_v: f64) -> Result<Drive> {
+    Drive::parse(kind, supply_v).map_err(|m| BindError::from(Error::InvalidInput(m)))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {

@@ -2,6 +2,7 @@
 //! the noisy measurements, snapshots.
 
 use super::*;
+use crate::thermal::{Drive, InputKind};
 use crate::Error;
 use serde::{Deserialize, Serialize};
 
@@ -16,11 +17,13 @@ pub struct PlantSample {
     pub strain_true: f64,
     /// True wire temperature, C.
     pub temperature_true_c: f64,
-    /// Measured current, A.
+    /// Measured current, A (for a PWM drive its average over the period, `D Vs / R`).
     pub current_a: f64,
-    /// Current that actually flowed (after the non-finite and range guards), A.
+    /// Current that actually flowed (after the non-finite and range guards), A; for a PWM
+    /// drive its average over the period.
     pub current_true_a: f64,
-    /// Measured voltage across the wire, V.
+    /// Measured voltage across the wire, V (for a PWM drive its average, `D Vs`), so that the
+    /// ratio of the two is the resistance for every drive.
     pub voltage_v: f64,
     /// True resistance, ohm.
     pub resistance_true_ohm: f64,
@@ -49,7 +52,11 @@ pub struct Plant {
     cooling_mean: f64,
     cooling_fluctuation_rms: f64,
     cooling_x: f64,
+    /// The last input, in the drive's unit (a current for the current drive).
     current_a: f64,
+    /// The driver of the last step (missing in snapshots before drives: a current source).
+    #[serde(default, skip_serializing_if = "Drive::is_current")]
+    drive: Drive,
     rng_measure: Rng,
     rng_disturb: Rng,
     events: Vec<Event>,
@@ -81,6 +88,7 @@ impl Plant {
             cooling_fluctuation_rms: 0.0,
             cooling_x: 0.0,
             current_a: 0.0,
+            drive: Drive::CURRENT,
             rng_measure: Rng::new(seed),
             rng_disturb: Rng::new(seed ^ 0xD1B5_4A32_D192_ED03),
             events: Vec::new(),
@@ -265,14 +273,37 @@ impl Plant {
         rho * p.length_m * stretch * stretch / p.cross_section_m2()
     }
 
+    /// Electrical power of input `u` of `drive` into resistance `r`, W: the drive's power law
+    /// with the wire's own resistance; a drive other than a current source is limited to
+    /// `max_current_a` (a supply's current limit).
+    #[inline]
+    fn joule(&self, drive: Drive, u: f64, r: f64) -> f64 {
+        match drive.kind {
+            InputKind::Current => u * u * r,
+            InputKind::Pwm if drive.supply_v / r > self.params.max_current_a => {
+                let i = self.params.max_current_a;
+                u * i * i * r
+            }
+            InputKind::Pwm => drive.power(u, r),
+            _ => {
+                let i = self.params.max_current_a;
+                drive.power(u, r).min(i * i * r)
+            }
+        }
+    }
+
     /// Net heat flow into the wire (Joule heating minus convection and radiation), W.
     #[inline]
-    fn heat_flow(&self, current: f64) -> f64 {
+    fn heat_flow(&self, drive: Drive, u: f64) -> f64 {
         let p = &self.params;
         let temp = self.temperature_c;
         let f = self.hysteresis.austenite();
         let sigma = self.stress(f, temp).sigma;
-        let joule = current * current * self.resistance(f, temp, self.strain(f, temp, sigma));
+        let joule = self.joule(
+            drive,
+            u,
+            self.resistance(f, temp, self.strain(f, temp, sigma)),
+        );
         let dt = temp - p.ambient_c;
         let a = p.surface_m2();
         let convection = self.cooling_factor()
@@ -341,17 +372,18 @@ impl Plant {
         (u, self.residual(u, t_free, f0, hc).2)
     }
 
-    /// One substep of length `h` at current `current`: explicit heat flows, then the phase,
+    /// One substep of length `h` at input `u` of `drive`: explicit heat flows, then the phase,
     /// spring and latent heat solved together on the branch the motion selects.
-    fn substep(&mut self, current: f64, h: f64) {
+    fn substep(&mut self, drive: Drive, u: f64, h: f64) {
         let p = self.params;
         let w = Windows::of(&p);
         let f0 = self.hysteresis.austenite();
         let u0 = self.hysteresis.input();
         let hc = p.latent_heat_j_per_kg / p.cp_j_per_kg_k;
         // Temperature if the phase did not move, and the effective temperature it implies.
-        let t_free = (self.temperature_c + h * self.heat_flow(current) / p.heat_capacity_j_per_k())
-            .clamp(TEMPERATURE_RANGE_C.0, TEMPERATURE_RANGE_C.1);
+        let t_free = (self.temperature_c
+            + h * self.heat_flow(drive, u) / p.heat_capacity_j_per_k())
+        .clamp(TEMPERATURE_RANGE_C.0, TEMPERATURE_RANGE_C.1);
         let u_free = self.effective_temperature(f0, t_free);
         self.hysteresis.orient(&w, u_free);
         let free = self.hysteresis.branch(&w, u_free);
@@ -373,16 +405,33 @@ impl Plant {
     /// beyond `max_current_a` is clamped, a negative or non-finite `dt` counts as 0 and one
     /// beyond [`MAX_STEP_S`] is clamped; each sets `input_fault`. `dt = 0` only measures.
     pub fn step(&mut self, current_a: f64, dt: f64) -> PlantSample {
+        self.step_drive(Drive::CURRENT, current_a, dt)
+    }
+
+    /// Advances the plant by `dt` seconds at constant input `u` of `drive` (a current, a
+    /// voltage, a PWM duty of the drive's supply averaged over the step, or a power), the wire's
+    /// own phase- and temperature-dependent resistance in the power law (`V^2 / R`,
+    /// `D Vs^2 / R`). Guards as [`Self::step`]: a non-finite input counts as 0; a current beyond
+    /// `max_current_a` is clamped, a duty outside [0, 1] or a negative power is clamped into
+    /// range; each sets `input_fault`. Other drives are limited to `max_current_a` (the
+    /// supply's current limit) silently.
+    pub fn step_drive(&mut self, drive: Drive, u: f64, dt: f64) -> PlantSample {
         let mut fault = false;
-        let mut current = if current_a.is_finite() {
-            current_a
+        let mut current = if u.is_finite() {
+            u
         } else {
             fault = true;
             0.0
         };
-        if current.abs() > self.params.max_current_a {
+        let (lo, hi) = match drive.kind {
+            InputKind::Current => (-self.params.max_current_a, self.params.max_current_a),
+            InputKind::Voltage => (f64::NEG_INFINITY, f64::INFINITY),
+            InputKind::Pwm => (0.0, 1.0),
+            InputKind::Power => (0.0, f64::INFINITY),
+        };
+        if current < lo || current > hi {
             fault = true;
-            current = self.params.max_current_a.copysign(current);
+            current = current.clamp(lo, hi);
         }
         let dt = if dt.is_finite() && dt >= 0.0 {
             if dt > MAX_STEP_S {
@@ -396,6 +445,7 @@ impl Plant {
             0.0
         };
         self.current_a = current;
+        self.drive = drive;
         if dt > 0.0 {
             self.fluctuate(dt);
             let n = (dt / self.params.max_substep_s).ceil().max(1.0) as usize;
@@ -403,7 +453,7 @@ impl Plant {
             let t0 = self.t;
             for k in 0..n {
                 self.apply_due(t0 + k as f64 * h);
-                self.substep(current, h);
+                self.substep(drive, current, h);
             }
             self.t = t0 + dt;
         }
@@ -441,12 +491,13 @@ impl Plant {
             strain_true + p.strain_noise_rms * self.rng_measure.normal(),
             p.strain_quantum,
         );
+        let (i_true, v_true) = self.current_voltage(r);
         let current_meas = quantise(
-            self.current_a + p.current_noise_rms_a * self.rng_measure.normal(),
+            i_true + p.current_noise_rms_a * self.rng_measure.normal(),
             p.current_quantum_a,
         );
         let voltage = quantise(
-            self.current_a * r + p.voltage_noise_rms_v * self.rng_measure.normal(),
+            v_true + p.voltage_noise_rms_v * self.rng_measure.normal(),
             p.voltage_quantum_v,
         );
         PlantSample {
@@ -455,13 +506,32 @@ impl Plant {
             strain_true,
             temperature_true_c: temp,
             current_a: current_meas,
-            current_true_a: self.current_a,
+            current_true_a: i_true,
             voltage_v: voltage,
             resistance_true_ohm: r,
             xi: 1.0 - f,
             stress_pa: sigma,
             cooling_factor: self.cooling_factor(),
             input_fault,
+        }
+    }
+
+    /// The true current and voltage of the last input through resistance `r`: the current and
+    /// `I R` for a current source; for a PWM drive both averaged over the period (`D Vs / R`,
+    /// `D Vs`), so their ratio is the resistance; a power or voltage drive as the power it
+    /// delivers (after the supply's current limit).
+    fn current_voltage(&self, r: f64) -> (f64, f64) {
+        let u = self.current_a;
+        match self.drive.kind {
+            InputKind::Current => (u, u * r),
+            InputKind::Pwm => {
+                let i_on = (self.drive.supply_v / r).min(self.params.max_current_a);
+                (u * i_on, u * i_on * r)
+            }
+            _ => {
+                let i = (self.joule(self.drive, u, r) / r).sqrt();
+                (i, i * r)
+            }
         }
     }
 
@@ -482,6 +552,10 @@ impl Plant {
         }
         plant.params.validate()?;
         plant.hysteresis.validate()?;
+        plant
+            .drive
+            .validate()
+            .map_err(|m| Error::Model(format!("plant snapshot: {m}")))?;
         let finite = [
             plant.t,
             plant.temperature_c,
