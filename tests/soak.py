@@ -268,7 +268,7 @@ def write_config(
 
 #: Bad configs, each from the good text: (what, how) -> the text to write.
 BAD: dict[str, Callable[[str], str]] = {
-    "u_max_a above 2 A": lambda t: t.replace("u_max_a = ", "u_max_a = 3.0 # ", 1),
+    "u_max_a above 6.5 A": lambda t: t.replace("u_max_a = ", "u_max_a = 7.0 # ", 1),
     "period_s changed (needs a restart)": lambda t: t.replace("period_s = ", "period_s = 0.05 #"),
     "unknown key": lambda t: t.replace("[daemon]", "[daemon]\nbogus = 1", 1),
     "TOML syntax error": lambda t: t + "\n[[actuator\n",

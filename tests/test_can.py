@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from smactl import config as cfg
 from smactl.daq.base import DaqBackend, DaqError
 from smactl.daq.can import (
     BRIDGE12,
@@ -29,6 +30,8 @@ from smactl.daq.plugins import create_backend
 # A wire ten times faster than the real one, so a test sees it move within a second.
 FAST = WireParams(heat_capacity_j_per_k=0.03166 * 0.8368 / 10)
 CODEC = Codec()
+#: The command frame's drive signals of a current channel (what a version-1 host sent: zeros).
+CURRENT = {"Drive": 0, "Duty": 0.0}
 
 
 @pytest.fixture
@@ -83,11 +86,13 @@ def test_dbc_is_the_shipped_one_and_consistent():
     ids = [m.frame_id for m in db.messages]
     assert len(ids) == len(set(ids)) and all(m.length == 8 for m in db.messages)
     assert all(not m.is_extended_frame for m in db.messages)
-    # The command current range stops at the config's hard maximum.
+    # The command current range holds the config's absolute bound (6.5 A) and stops at 16 bits.
     current = db.get_message_by_name(COMMAND).get_signal_by_name("Current")
-    assert current.maximum == 2.0
+    assert current.maximum == 6.5535 >= cfg.HARD_MAX_CURRENT_A
     with pytest.raises(Exception, match="Current"):
-        CODEC.encode(COMMAND, {"Channel": 0, "Seq": 0, "Current": 2.5, "Enable": 1})
+        CODEC.encode(COMMAND, {"Channel": 0, "Seq": 0, "Current": 7.0, "Enable": 1, **CURRENT})
+    duty = db.get_message_by_name(COMMAND).get_signal_by_name("Duty")
+    assert (duty.minimum, duty.maximum) == (0.0, 1.0)
 
 
 def test_backend_implements_the_protocol_and_resolves_by_name(bus_name):

@@ -83,7 +83,7 @@ mpc = { horizon = [1, 2] }
 
 [[actuator]]
 name = "left"
-u_max_a = 3.0
+u_max_a = 7.0
 
 [[actuator]]
 name = "bad name!"
@@ -105,7 +105,7 @@ calibration = "missing.json"
         r"\(actuator 'left'\)",
         r"^actuator\[0\]\.mode = 'bang-bang': Input should be 'mpc', 'pid' or 'open-loop'",
         r"^actuator\[0\]\.mpc\.horizon = \[1, 2\]: must be a number, a boolean or a string",
-        r"^actuator\[1\]\.u_max_a = 3\.0: Input should be less than or equal to 2",
+        r"^actuator\[1\]\.u_max_a = 7\.0: Input should be less than or equal to 6\.5",
         r"^actuator\[1\]\.name = 'left': duplicate actuator name \(also actuator\[0\]\)",
         r"^actuator\[2\]\.name = 'bad name!': must be 1-64 characters",
         r"^actuator\[2\]\.strain_max = 0\.01: must be greater than strain_min \(0\.02\)",

@@ -39,13 +39,27 @@ from pydantic import (
 from smactl.config.paths import default_log_dir, default_socket_path, default_state_dir
 from smactl.config.problems import Problem
 
-#: Absolute ceiling of any configured current (A): no wire smactl targets needs more, and a typo
-#: such as `u_max_a = 5` must not reach the driver.
-HARD_MAX_CURRENT_A = 2.0
+#: Absolute ceiling of any configured current (A): the CAN protocol's `Current` signal range
+#: (16 bits of 0.1 mA), about 1.6x Dynalloy's 1 s contraction current of its thickest (0.020")
+#: Flexinol; a typo such as `u_max_a = 50` must not reach the driver. A wire's own ceiling is its
+#: `u_max_a` (the default 0.5 A is the thesis wire's).
+HARD_MAX_CURRENT_A = 6.5
+#: Absolute ceiling of a voltage input's limits and of any supply voltage (V).
+HARD_MAX_VOLTAGE_V = 100.0
+#: Absolute ceiling of a power input's limits (W).
+HARD_MAX_POWER_W = 200.0
+#: The input kinds (`[[actuator]] input`), the unit of their limits and their absolute ceiling.
+INPUT_UNITS: dict[str, tuple[str, float]] = {
+    "current": ("A", HARD_MAX_CURRENT_A),
+    "voltage": ("V", HARD_MAX_VOLTAGE_V),
+    "pwm": ("duty", 1.0),
+    "power": ("W", HARD_MAX_POWER_W),
+}
 #: Absolute bound of any strain setpoint (fraction): beyond any SMA's recoverable strain.
 STRAIN_LIMIT = 0.1
-#: Absolute ceiling of the estimated-temperature limit (C).
-HARD_MAX_TEMPERATURE_C = 250.0
+#: Absolute ceiling of the temperature limit (C): below where NiTi's shape setting (about 400-500
+#: C) begins to change the wire; the default `temp_max_c` is 120 C.
+HARD_MAX_TEMPERATURE_C = 400.0
 #: Longest stale timeout (s): 10 of the slowest periods (1 s), 333 of the default 30 ms. The
 #: stale check is what stops a wire being heated on an old reading; a longer timeout would let
 #: that go on for longer than any reading may lag (and 1e308 was accepted: no check at all).
@@ -62,6 +76,8 @@ BUILTIN_BACKENDS = ("sim", "can", "replay", "fault")
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][\w.]*$")
 
 Mode = Literal["mpc", "pid", "open-loop"]
+#: What an actuator's driver is commanded (`[[actuator]] input`).
+InputKind = Literal["current", "voltage", "pwm", "power"]
 MODES: tuple[str, ...] = ("mpc", "pid", "open-loop")
 
 Number = Annotated[float, Strict()]
@@ -277,6 +293,7 @@ Name = Annotated[str, Strict(), AfterValidator(_check_name)]
 #: Each limit that must lie above another key of the same table, and that key.
 _ABOVE = {
     "u_max_a": "u_min_a",
+    "u_max": "u_min",
     "strain_max": "strain_min",
     "resistance_max_ohm": "resistance_min_ohm",
 }
@@ -294,18 +311,44 @@ class ActuatorConfig(_Section):
         description="Model file (JSON, from `smactl identify`/`smactl fit`). Default: the "
         "built-in model of the simulated wire.",
     )
+    input: InputKind | None = Field(
+        None,
+        description='What the driver is commanded: "current" (A, a current source), "voltage" '
+        '(V across the wire), "pwm" (a duty 0..1 of supply_v) or "power" (W). Unset: what the '
+        "model file records (current for model files before input kinds).",
+    )
+    supply_v: Number | None = Field(
+        None,
+        gt=0.0,
+        le=HARD_MAX_VOLTAGE_V,
+        description="Supply voltage of a pwm input (V); unset: the model file's.",
+    )
+    u_min: Number | None = Field(
+        None,
+        ge=0.0,
+        description="Lowest command in the input's own unit (A, V, duty or W); for the current "
+        "input the same as u_min_a. Needed for every input but current.",
+    )
+    u_max: Number | None = Field(
+        None,
+        gt=0.0,
+        description="Highest command ever sent, in the input's own unit, > u_min, at most 6.5 A, "
+        "100 V, a duty of 1 or 200 W. Needed for every input but current.",
+    )
     u_min_a: Number = Field(
         0.15,
         ge=0.0,
         le=HARD_MAX_CURRENT_A,
-        description="Lowest current the controller commands (A); the thesis's 150 mA.",
+        description="Lowest current the controller commands (A, current input only); the "
+        "thesis's 150 mA.",
     )
     u_max_a: Number = Field(
         0.5,
         validate_default=True,
         gt=0.0,
         le=HARD_MAX_CURRENT_A,
-        description=f"Highest current ever commanded (A), > u_min_a, <= {HARD_MAX_CURRENT_A}.",
+        description="Highest current ever commanded (A, current input only), > u_min_a, <= "
+        f"{HARD_MAX_CURRENT_A}.",
     )
     strain_min: Number = Field(
         0.0,
@@ -466,9 +509,43 @@ class ActuatorConfig(_Section):
                 raise ValueError(f"must be within [strain_min, strain_max] = [{low}, {high}]")
         return value
 
-    def current_in_range(self, current_a: float) -> bool:
-        """Whether an open-loop current command is within [u_min_a, u_max_a]."""
-        return self.u_min_a <= current_a <= self.u_max_a
+    @model_validator(mode="after")
+    def _limits_of_the_input(self) -> ActuatorConfig:
+        kind = self.input or "current"
+        unit, ceiling = INPUT_UNITS[kind]
+        amps = {"u_min_a", "u_max_a"} & self.model_fields_set
+        if self.input not in (None, "current") and amps:
+            raise ValueError(
+                f"{' and '.join(sorted(amps))} are the current input's limits; a {kind} input "
+                f"sets u_min and u_max (in {unit})"
+            )
+        if {"u_min", "u_max"} & self.model_fields_set and amps:
+            raise ValueError("set u_min/u_max or u_min_a/u_max_a, not both")
+        if self.u_max is not None and self.u_max > ceiling:
+            raise ValueError(f"u_max = {self.u_max}: at most {ceiling} {unit} for a {kind} input")
+        if (self.u_min is None) != (self.u_max is None):
+            raise ValueError("set both u_min and u_max (or neither, for the current input)")
+        if self.supply_v is not None and self.input not in (None, "pwm"):
+            raise ValueError(f"supply_v = {self.supply_v}: only a pwm input has a supply voltage")
+        return self
+
+    def limits(self) -> tuple[float, float]:
+        """`(u_min, u_max)` in the input's unit: u_min/u_max when set, else u_min_a/u_max_a."""
+        if self.u_min is not None and self.u_max is not None:
+            return (self.u_min, self.u_max)
+        return (self.u_min_a, self.u_max_a)
+
+    def limit_unit(self) -> str:
+        """The unit of `limits()` as far as the config says: the input's ("A" unset with
+        u_min_a/u_max_a), else "in the input's unit" (the model file's input)."""
+        if self.input is not None:
+            return INPUT_UNITS[self.input][0]
+        return "A" if self.u_min is None else "(the input's unit)"
+
+    def current_in_range(self, command: float) -> bool:
+        """Whether an open-loop command (in the input's unit) is within the limits."""
+        low, high = self.limits()
+        return low <= command <= high
 
     def strain_in_range(self, strain: float) -> bool:
         """Whether a strain setpoint is within [strain_min, strain_max]."""

@@ -86,8 +86,9 @@ def actuator_patch(
     if not isinstance(preset, str):
         raise _core.SmactlError(f"mpc.preset: must be a string, got {preset!r}")
     patch: dict[str, Any] = {
-        "u_min_a": act.u_min_a,
-        "u_max_a": act.u_max_a,
+        # The core's u_min_a / u_max_a are in the input's own unit (A for current).
+        "u_min_a": act.limits()[0],
+        "u_max_a": act.limits()[1],
         "ts": period_s,
         "temperature_limit_c": act.estimate_limit_c(),
         "temperature_resume_c": resume_temperature(act, ambient_c),

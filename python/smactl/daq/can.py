@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import can
 import cantools
@@ -31,8 +31,11 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from smactl.daq.base import ActuatorSample, BridgeSample, DaqError, Sample
 
-#: Highest current a command frame can carry (the DBC's range; smactl's hard maximum).
-MAX_COMMAND_A = 2.0
+#: Highest current a command frame carries (smactl's absolute bound, `HARD_MAX_CURRENT_A`;
+#: the DBC's 16-bit range ends at 6.5535 A).
+MAX_COMMAND_A = 6.5
+#: The drives a channel can have (`[daq.options] inputs`) and the DBC's `Drive` code of each.
+DRIVES = {"current": 0, "pwm": 1}
 #: Number of channels a frame can address (the DBC's `Channel` range).
 MAX_CHANNELS = 16
 
@@ -154,6 +157,12 @@ class CanOptions(BaseModel):
     channels: dict[str, int] | None = Field(
         None, description="Actuator name -> channel 0..15; default: config order"
     )
+    inputs: dict[str, Literal["current", "pwm"]] = Field(
+        default_factory=dict,
+        description='Actuator name -> its driver: "current" (default; the command is a current, '
+        'A) or "pwm" (the command is a duty 0..1 of the device\'s supply); must be the '
+        "actuator's input",
+    )
     sensor_channels: dict[str, int] | None = Field(
         None, description="Sensor name -> channel 0..15; default: config order"
     )
@@ -265,6 +274,9 @@ class CanBackend:
         """Connect to the bus, map names to channels, send zero currents and a heartbeat."""
         if self._bus is not None:
             raise DaqError("can backend already open")
+        stray = sorted(set(self.options.inputs) - set(actuators))
+        if stray:
+            raise DaqError(f"[daq.options] inputs names actuators that are not opened: {stray}")
         self._act_channel = self._map("actuator", actuators, self.options.channels)
         self._sen_channel = self._map("sensor", sensors, self.options.sensor_channels)
         self._chan_act = {c: n for n, c in self._act_channel.items()}
@@ -338,7 +350,7 @@ class CanBackend:
             ch = self._act_channel.get(name)
             if ch is None:
                 raise ValueError(f"unknown actuator {name!r} (known: {sorted(self._act_channel)})")
-            self._send(bus, self._command_frame(ch, current))
+            self._send(bus, self._command_frame(ch, current, self.options.inputs.get(name)))
         now = time.monotonic()
         if now - self._last_hb >= self.options.heartbeat_s:
             self._send(bus, self._heartbeat_frame(STATE_RUNNING))
@@ -376,13 +388,18 @@ class CanBackend:
         self._seq_out[ch] = seq
         return seq
 
-    def _command_frame(self, ch: int, current: float) -> can.Message:
-        current = float(current)
-        on = math.isfinite(current) and current > 0.0
-        amps = min(current, MAX_COMMAND_A) if on else 0.0
-        return self.codec.encode(
-            COMMAND, {"Channel": ch, "Seq": self._next_seq(ch), "Current": amps, "Enable": int(on)}
-        )
+    def _command_frame(self, ch: int, command: float, drive: str | None = None) -> can.Message:
+        """The command frame of channel `ch`: a current (A, capped at `MAX_COMMAND_A`), or for a
+        pwm channel a duty (capped at 1); non-finite or non-positive: output off."""
+        command = float(command)
+        on = math.isfinite(command) and command > 0.0
+        sig = {"Channel": ch, "Seq": self._next_seq(ch), "Current": 0.0, "Enable": int(on)}
+        if drive == "pwm":
+            sig |= {"Drive": DRIVES["pwm"], "Duty": min(command, 1.0) if on else 0.0}
+        else:
+            sig |= {"Drive": DRIVES["current"], "Duty": 0.0}
+            sig["Current"] = min(command, MAX_COMMAND_A) if on else 0.0
+        return self.codec.encode(COMMAND, sig)
 
     def _heartbeat_frame(self, state: int) -> can.Message:
         self._hb_seq = self._hb_seq + 1 & 0xFF

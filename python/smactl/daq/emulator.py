@@ -57,10 +57,20 @@ class WireParams:
     strain_max: float = 0.045
     t_mid_c: float = 68.0
     width_c: float = 6.0
+    #: Supply voltage of a PWM channel (V): a duty D heats with D Vs^2 / R.
+    supply_v: float = 12.0
 
     def steady_c(self, current_a: float) -> float:
         """Steady-state temperature at a constant current."""
-        return self.ambient_c + current_a**2 * self.resistance_ohm / self.conductance_w_per_k
+        return self.steady_power_c(current_a**2 * self.resistance_ohm)
+
+    def steady_power_c(self, power_w: float) -> float:
+        """Steady-state temperature at a constant electrical power (W)."""
+        return self.ambient_c + power_w / self.conductance_w_per_k
+
+    def pwm_power_w(self, duty: float) -> float:
+        """Power of a PWM duty averaged over the period, `D Vs^2 / R`."""
+        return duty * self.supply_v**2 / self.resistance_ohm
 
     def strain(self, temp_c: float) -> float:
         """Strain (fraction) at a temperature: `strain_max` cold, towards 0 hot."""
@@ -82,7 +92,10 @@ class SwitchOff:
 
 @dataclass(slots=True)
 class _Channel:
+    #: The current (a current channel) or the average current (a PWM channel), A.
     current_a: float = 0.0
+    #: The PWM duty commanded (0 on a current channel).
+    duty: float = 0.0
     temp_c: float = 21.0
     seq: int = 0
     skip: int = 0
@@ -257,7 +270,13 @@ class DeviceEmulator:
                     c.cmd_seq_gaps += ((seq - c.last_cmd_seq) & 0xFF) - 1
                 c.last_cmd_seq = seq
                 # Off (timed out, stopping): a command is not obeyed until the host is back.
-                c.current_a = sig["Current"] if sig["Enable"] and self.outputs_on() else 0.0
+                on = bool(sig["Enable"]) and self.outputs_on()
+                pwm = int(sig.get("Drive", 0)) == 1
+                c.duty = float(sig["Duty"]) if on and pwm else 0.0
+                w = self.wire
+                c.current_a = (
+                    c.duty * w.supply_v / w.resistance_ohm if pwm else sig["Current"] if on else 0.0
+                )
 
     def _integrate(self, dt: float) -> None:
         on = self.outputs_on()
@@ -269,8 +288,11 @@ class DeviceEmulator:
             self._was_on = on
             for c in self._ch:
                 if not on:
-                    c.current_a = 0.0
-                steady = w.steady_c(c.current_a)
+                    c.current_a, c.duty = 0.0, 0.0
+                if c.duty > 0.0:
+                    steady = w.steady_power_c(w.pwm_power_w(c.duty))
+                else:
+                    steady = w.steady_c(c.current_a)
                 c.temp_c = steady + (c.temp_c - steady) * decay
 
     def _switched_off(self) -> None:

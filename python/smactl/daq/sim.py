@@ -29,7 +29,7 @@ import tomllib
 import zlib
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, TypeVar, cast
 
@@ -70,7 +70,9 @@ class PlantConfig:
     `preset` is one of `Plant.presets()`; `params` overrides single fields of it; `seed` fixes
     the noise (default: derived from the backend's seed and the actuator's name); `cooling`
     holds `(t, factor)` or `(t, factor, fluctuation_rms)` events, `load` holds `(t, delta_n)`
-    events, in plant seconds.
+    events, in plant seconds. `input` is the wire's driver, what a command is: "current" (A,
+    the default), "voltage" (V), "pwm" (a duty 0..1 of `supply_v`, averaged over each step) or
+    "power" (W); None where the caller decides (`smactl sim` takes the model's).
     """
 
     preset: str = "flexinol_90c"
@@ -78,6 +80,8 @@ class PlantConfig:
     seed: int | None = None
     cooling: Sequence[tuple[float, ...]] = ()
     load: Sequence[tuple[float, float]] = ()
+    input: str | None = None
+    supply_v: float = 0.0
 
     @classmethod
     def from_mapping(cls, name: str, m: Mapping[str, Any]) -> PlantConfig:
@@ -89,7 +93,18 @@ class PlantConfig:
             seed=_or_none(m, "seed", int),
             cooling=tuple(tuple(float(x) for x in e) for e in m.get("cooling", ())),
             load=tuple((float(t), float(d)) for t, d in m.get("load", ())),
+            input=_or_none(m, "input", str),
+            supply_v=float(m.get("supply_v", 0.0)),
         )
+
+    def drive(self) -> tuple[str, float]:
+        """`(input, supply_v)` of the plant's driver (current unless `input` says)."""
+        kind = self.input or "current"
+        return kind, self.supply_v if kind == "pwm" else 0.0
+
+    def with_drive(self, kind: str, supply_v: float) -> PlantConfig:
+        """This wire with a driver where it names none (`input` None); as it is otherwise."""
+        return self if self.input is not None else replace(self, input=kind, supply_v=supply_v)
 
     @classmethod
     def of(cls, plant: str | PlantConfig) -> PlantConfig:
@@ -100,9 +115,9 @@ class PlantConfig:
         """The plant's parameters: the preset's with `params` laid over them (validated by
         building the plant; a bad preset or value raises `DaqError` naming it)."""
         try:
-            return Plant(
-                params=dict(self.params) if self.params else None, preset=self.preset
-            ).params()
+            plant = Plant(params=dict(self.params) if self.params else None, preset=self.preset)
+            plant.step(0.0, 0.0, *self.drive())
+            return plant.params()
         except SmactlError as e:
             raise DaqError(f"sim: plant {self.describe()}: {e}") from e
 
@@ -112,10 +127,14 @@ class PlantConfig:
 
     def describe(self) -> str:
         """The preset, and the parameters changed from it: `flexinol_90c (diameter_m=0.0002)`."""
+        drive = ""
+        if self.input not in (None, "current"):
+            kind, supply = self.drive()
+            drive = f", {kind} of {supply:g} V" if kind == "pwm" else f", {kind} input"
         if not self.params:
-            return self.preset
+            return self.preset + (f" ({drive[2:]})" if drive else "")
         changed = ", ".join(f"{k}={v:g}" for k, v in sorted(self.params.items()))
-        return f"{self.preset} ({changed})"
+        return f"{self.preset} ({changed}{drive})"
 
 
 def load_plant(spec: str) -> PlantConfig:
@@ -133,11 +152,21 @@ def load_plant(spec: str) -> PlantConfig:
         )
     doc = _read_plant_file(path)
     preset, params = doc.get("preset", "flexinol_90c"), doc.get("params", {})
+    kind, supply = doc.get("input"), doc.get("supply_v", 0.0)
+    if kind is not None and not isinstance(kind, str):
+        raise DaqError(f"{path}: `input` is current, voltage, pwm or power, got {kind!r}")
+    if not _is_number(supply):
+        raise DaqError(f"{path}: `supply_v` is a number of volts, got {supply!r}")
     if not isinstance(preset, str):
         raise DaqError(f"{path}: `preset` is a preset name, got {preset!r}")
     if not isinstance(params, dict) or not all(_is_number(v) for v in params.values()):
         raise DaqError(f"{path}: `params` maps parameter names to numbers, got {params!r}")
-    config = PlantConfig(preset=preset, params={k: float(v) for k, v in params.items()})
+    config = PlantConfig(
+        preset=preset,
+        params={k: float(v) for k, v in params.items()},
+        input=kind,
+        supply_v=float(supply),
+    )
     try:
         config.effective_params()
     except DaqError as e:
@@ -153,10 +182,11 @@ def _read_plant_file(path: Path) -> dict[str, Any]:
         raise DaqError(f"{path}: cannot read the plant file: {e}") from e
     if not isinstance(doc, dict):
         raise DaqError(f"{path}: a plant file holds an object with `preset` and `params`")
-    extra = sorted(set(doc) - {"preset", "params"})
+    extra = sorted(set(doc) - {"preset", "params", "input", "supply_v"})
     if extra:
         raise DaqError(
-            f"{path}: unknown key(s) {extra}; a plant file holds `preset` and `params` only "
+            f"{path}: unknown key(s) {extra}; a plant file holds `preset`, `params`, `input` "
+            "and `supply_v` only "
             "(the seed is --seed, the disturbances are the experiment's)"
         )
     return doc
@@ -182,6 +212,12 @@ class SimPlantOptions(BaseModel):
     load: list[tuple[float, float]] = Field(
         default_factory=list, description="(t, delta_n) spring pre-tension changes"
     )
+    input: Literal["current", "voltage", "pwm", "power"] | None = Field(
+        None,
+        description="The wire's driver (what a command is): current (A, default), voltage (V), "
+        "pwm (a duty of supply_v) or power (W); it must be the actuator's input",
+    )
+    supply_v: float = Field(0.0, ge=0.0, le=100.0, description="Supply of a pwm driver (V)")
 
 
 #: The scripted tip loads of a simulated shaft, besides a constant `[fx_n, fy_n]`.
@@ -284,6 +320,9 @@ class SimOptions(BaseModel):
 @dataclass
 class _Actuator:
     plant: Plant
+    #: The driver: `(input, supply_v)` of `Plant.step`.
+    drive: tuple[str, float] = ("current", 0.0)
+    #: The last command, in the driver's unit (A for a current).
     command_a: float = 0.0
     last: dict[str, Any] = field(default_factory=dict)
     input_faults: int = 0
@@ -431,10 +470,10 @@ class SimBackend:
                     plant.schedule_cooling(*event)
                 for t, delta_n in cfg.load:
                     plant.schedule_load(t, delta_n)
+                act = _Actuator(plant=plant, drive=cfg.drive())
+                act.last = plant.step(0.0, 0.0, *act.drive)
             except SmactlError as e:
                 raise DaqError(f"sim: actuator '{name}': {e}") from e
-            act = _Actuator(plant=plant)
-            act.last = plant.step(0.0, 0.0)
             self._actuators[name] = act
         self._t0 = self._clock()
         self._t = 0.0
@@ -456,7 +495,8 @@ class SimBackend:
         )
 
     def command(self, currents: Mapping[str, float]) -> None:
-        """Sets the currents that flow from now on (held until the next command)."""
+        """Sets the commands applied from now on (held until the next command), each in its
+        plant's driver unit (A for a current source, V, a PWM duty or W)."""
         self._check_open()
         unknown = sorted(set(currents) - set(self._actuators))
         if unknown:
@@ -635,7 +675,7 @@ class SimBackend:
         while True:
             piece = min(remaining, 1.0)
             for a in self._actuators.values():
-                s = a.plant.step(a.command_a, piece)
+                s = a.plant.step(a.command_a, piece, *a.drive)
                 if s["input_fault"]:
                     a.input_faults += 1
                 a.last = s

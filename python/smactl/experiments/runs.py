@@ -279,7 +279,8 @@ def run(
     if not (exp.open_loop or oracle or controller in CONTROLLERS):
         raise ValueError(f"unknown controller {controller!r}; expected one of {want}")
     hot, cold = strain_range(model)
-    wire = PlantConfig.of(plant)
+    # The wire's driver is the model's input unless the plant names its own.
+    wire = PlantConfig.of(plant).with_drive(model.thermal.input, model.thermal.supply_v)
     backend = SimBackend(
         {ACTUATOR: replace(wire, seed=seed, cooling=exp.cooling, load=stage_loads(exp.load, wire))}
     )

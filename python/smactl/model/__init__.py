@@ -20,6 +20,7 @@ from smactl.model.files import (
     load_model,
     parse_model,
     save_model,
+    with_input,
 )
 
 __all__ = [
@@ -31,4 +32,5 @@ __all__ = [
     "load_model",
     "parse_model",
     "save_model",
+    "with_input",
 ]

@@ -65,6 +65,24 @@ def build_model(
     return parse_model(json.dumps(doc, allow_nan=False), source="identified model")
 
 
+def with_input(text: str, kind: str, supply_v: float | None, source: str = "<model>") -> str:
+    """Model-file JSON `text` with its thermal input (`thermal.input`) replaced by `kind`
+    (current, voltage, pwm, power) and, for pwm, `supply_v` (None: the file's own); the same
+    text when nothing changes. The hysteresis is in temperature, so one identified wire can be
+    driven by any driver. `ModelError` names the file for a drive the core refuses."""
+    model = parse_model(text, source)
+    supply = model.thermal.supply_v if supply_v is None else supply_v
+    if (kind, supply if kind == "pwm" else 0.0) == (model.thermal.input, model.thermal.supply_v):
+        return text
+    try:
+        thermal = model.thermal.with_input(kind, supply)
+    except _core.SmactlError as e:
+        raise ModelError(f"{source}: {e}") from e
+    doc = json.loads(text)
+    doc["thermal"] = json.loads(thermal.to_json())
+    return json.dumps(doc, indent=2, allow_nan=False)
+
+
 def identified_range(model: _core.Model) -> tuple[float, float] | None:
     """The current range the model was identified over (`provenance.identify`), A, or None
     (a model without that record): outside it the curves are extrapolated."""

@@ -127,9 +127,11 @@ class RequestValidator:
                     f"[{_fmt(act.strain_min)}, {_fmt(act.strain_max)}] of {act.name!r}"
                 )
             if r.current_a is not None and not act.current_in_range(r.current_a):
+                low, high = act.limits()
+                unit = act.limit_unit()
                 raise RefusalError(
-                    f"current_a: {_fmt(r.current_a)} A is outside the configured range "
-                    f"[{_fmt(act.u_min_a)}, {_fmt(act.u_max_a)}] A of {act.name!r}"
+                    f"current_a: {_fmt(r.current_a)} {unit} is outside the configured range "
+                    f"[{_fmt(low)}, {_fmt(high)}] {unit} of {act.name!r}"
                 )
             return SetCommand(act.name, r.strain, r.current_a, r.id)
         if cmd == "traj":
@@ -163,7 +165,8 @@ class RequestValidator:
         if r.quantity == "strain":
             inside, unit, low, high = act.strain_in_range, "", act.strain_min, act.strain_max
         else:
-            inside, unit, low, high = act.current_in_range, " A", act.u_min_a, act.u_max_a
+            low, high = act.limits()
+            inside, unit = act.current_in_range, f" {act.limit_unit()}"
         if not (inside(lo) and inside(hi)):
             # A table the daemon read from a file gets no values back: the client may not be
             # allowed to read that file (its extremes would leak it).

@@ -13,12 +13,12 @@ from pathlib import Path
 from smactl import _core
 from smactl.config.models import actuator_model, builtin_model_path
 from smactl.config.problems import ConfigError, Problem
-from smactl.config.schema import Config
+from smactl.config.schema import INPUT_UNITS, ActuatorConfig, Config
 from smactl.config.settings import controller_settings
 from smactl.daq.plugins import check_config
 from smactl.loop.daemon.preflight import system_problems
 from smactl.mcaplog import LogAttachment
-from smactl.model import ModelError, parse_model
+from smactl.model import ModelError, parse_model, with_input
 from smactl.runner import ActuatorSpec
 from smactl.sensing.files import CalibrationFile, CalibrationFileError, loads_calibration
 
@@ -50,6 +50,34 @@ class PreparedActuator:
         return LogAttachment(f"model/{self.spec.name}.json", self.model_bytes, "application/json")
 
 
+def drive_model(act: ActuatorConfig, text: str, source: str) -> str:
+    """The model JSON the actuator runs: the file's, with its input replaced by the config's
+    `input` / `supply_v` where set (and that is what the log attaches, so replay agrees)."""
+    if act.input is None and act.supply_v is None:
+        return text
+    kind = act.input or parse_model(text, source).thermal.input
+    return with_input(text, kind, act.supply_v, source)
+
+
+def input_limits_problem(act: ActuatorConfig, model: _core.Model) -> str | None:
+    """Why the actuator's limits do not fit its input (the model's unless the config sets
+    one), or None: an input other than current needs u_min / u_max, within its ceiling."""
+    kind = model.thermal.input
+    unit, ceiling = INPUT_UNITS[kind]
+    if kind == "current":
+        if act.u_max is not None and act.u_max > ceiling:
+            return f"at most {ceiling} A for a current input"
+        return None
+    if act.u_min is None or act.u_max is None:
+        return (
+            f"the model's input is {kind}: set u_min and u_max in {unit} (u_min_a / u_max_a "
+            "are a current's)"
+        )
+    if act.u_max > ceiling:
+        return f"at most {ceiling} {unit} for a {kind} input"
+    return None
+
+
 def prepare(config: Config) -> list[PreparedActuator]:
     """Every actuator's model and controller settings, checked by building its controller once;
     `ConfigError` lists every problem (key, value, reason), as the config's own checks do."""
@@ -70,10 +98,22 @@ def prepare(config: Config) -> list[PreparedActuator]:
             problems.append(Problem(f"{key}.model", str(path), f"{err} (actuator {act.name!r})"))
             continue
         try:
+            model_json = drive_model(act, raw.decode("utf-8"), str(path))
+        except ModelError as err:
+            problems.append(Problem(f"{key}.input", act.input, f"{err} (actuator {act.name!r})"))
+            continue
+        if model_json != raw.decode("utf-8"):
+            raw = model_json.encode("utf-8")
+        refused = input_limits_problem(act, parse_model(model_json, str(path)))
+        if refused is not None:
+            problems.append(
+                Problem(f"{key}.u_max", act.u_max, f"{refused} (actuator {act.name!r})")
+            )
+            continue
+        try:
             preset, settings = controller_settings(
                 act, config.daemon.period_s, model.thermal.ambient_c
             )
-            model_json = raw.decode("utf-8")
             _core.Controller(model_json, settings, preset)
         except _core.SmactlError as err:
             problems.append(
