@@ -33,6 +33,39 @@ class Thermal:
     h2: float = 6e-5
     resistance_ohm: float = 2.0
     latent_heat_j_per_g: float = 0.0
+    #: The driver: "current" (u in A), "voltage" (V), "pwm" (a duty of `supply_v`), "power" (W).
+    input: str = "current"
+    supply_v: float = 0.0
+
+    def power(self, u: float, r: float) -> float:
+        """Electrical power the input u delivers into r: I^2 R, V^2 / R, D Vs^2 / R, or u."""
+        if self.input == "current":
+            return u * u * r
+        if self.input == "voltage":
+            return u * u / r
+        if self.input == "pwm":
+            return u * self.supply_v**2 / r
+        if self.input == "power":
+            return u
+        raise ValueError(f"input {self.input!r}")
+
+    def dpower_du(self, u: float, r: float) -> float:
+        """dP/du of `power`."""
+        if self.input == "current":
+            return 2.0 * u * r
+        if self.input == "voltage":
+            return 2.0 * u / r
+        return self.supply_v**2 / r if self.input == "pwm" else 1.0
+
+    def input_for_power(self, p: float, r: float) -> float:
+        """The input u >= 0 that delivers p into r (0 for p <= 0 or r <= 0)."""
+        if p <= 0.0 or r <= 0.0:
+            return 0.0
+        if self.input == "current":
+            return math.sqrt(p / r)
+        if self.input == "voltage":
+            return math.sqrt(p * r)
+        return p * r / self.supply_v**2 if self.input == "pwm" else p
 
     def latent_factor(self, dt_free: float, dy: float, span: float) -> float:
         """Share 1/(1+g) of a heat-only step kept while the strain moves by dy over a
@@ -49,7 +82,7 @@ class Thermal:
         h = self.h0 + self.h2 * t**2
         area = np.pi * self.diameter_m * self.length_m
         heat_capacity = self.mass_g * self.cp_j_per_g_k
-        return float((u**2 * r - h * area * (t - self.ambient_c)) / heat_capacity)
+        return float((self.power(u, r) - h * area * (t - self.ambient_c)) / heat_capacity)
 
     def step(self, t: float, u: float, r: float, ts: float) -> float:
         """Forward-Euler step (2.38)."""
@@ -1050,15 +1083,15 @@ def _step_partials(th: Thermal, t: float, u: float, r: float, ts: float) -> tupl
     c = th.mass_g * th.cp_j_per_g_k
     h = th.h0 + th.h2 * t * t
     dh = 2.0 * th.h2 * t
-    nxt = t + ts * (u * u * r - h * a * (t - th.ambient_c)) / c
+    nxt = t + ts * (th.power(u, r) - h * a * (t - th.ambient_c)) / c
     d_dt = 1.0 - ts * a * (h + dh * (t - th.ambient_c)) / c
-    d_du = ts * 2.0 * u * r / c
+    d_du = ts * th.dpower_du(u, r) / c
     return nxt, d_dt, d_du
 
 
 def _steady_state(th: Thermal, u: float, r: float) -> float:
     a = math.pi * th.diameter_m * th.length_m
-    p = u * u * r
+    p = th.power(u, r)
     t = th.ambient_c + p / (th.h0 * a)
     for _ in range(50):
         h = th.h0 + th.h2 * t * t
@@ -1074,7 +1107,7 @@ def _steady_state(th: Thermal, u: float, r: float) -> float:
 def _steady_current(th: Thermal, t: float, r: float) -> float:
     h = th.h0 + th.h2 * t * t
     p = h * (math.pi * th.diameter_m * th.length_m) * (t - th.ambient_c)
-    return 0.0 if p <= 0.0 or r <= 0.0 else math.sqrt(p / r)
+    return th.input_for_power(p, r)
 
 
 class MpcProblem(NamedTuple):

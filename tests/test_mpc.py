@@ -356,3 +356,61 @@ def test_lm_reaches_the_bounded_least_squares_optimum():
             global_misses += 1
     assert local_worst <= 1e-3, local_worst
     assert global_misses <= n // 50, global_misses
+
+
+#: The input kinds beside the current (its cases are the tests above), each with its supply.
+OTHER_INPUTS = [("voltage", 0.0), ("pwm", 12.0), ("pwm", 25.0), ("power", 0.0)]
+
+
+def in_kind(th: ref.Thermal, amps: float, r: float = 2.0) -> float:
+    """The input of `th`'s kind that delivers what `amps` A delivers into `r`."""
+    return th.input_for_power(amps * amps * r, r)
+
+
+def kind_model(kind: str, supply: float, latent: bool, **settings: object) -> core.Mpc:
+    """The synthetic model driven by `kind`, its limits the thesis's 0.15-0.5 A carried over."""
+    th = ref.Thermal(input=kind, supply_v=supply)
+    core_th = core.ThermalParams(
+        input=kind, supply_v=supply, latent_heat_j_per_g=LATENT_J_PER_G if latent else 0.0
+    )
+    limits = {"u_min": in_kind(th, 0.15), "u_max": in_kind(th, 0.5)}
+    return core.Mpc.with_model(*TABLES, settings={**settings, **limits}, thermal=core_th)
+
+
+@pytest.mark.parametrize(("kind", "supply"), OTHER_INPUTS)
+@given(
+    s=settings_st,
+    hist=history_st,
+    t=st.floats(25.0, 135.0),
+    amps=st.lists(st.floats(0.1, 0.55), min_size=5, max_size=5),
+    sp=st.lists(st.floats(-0.005, 0.045), min_size=1, max_size=25),
+    bias=st.floats(-0.005, 0.005),
+    latent=st.booleans(),
+)
+def test_every_input_kind_residuals_jacobian_and_solve_match_reference(
+    kind, supply, s, hist, t, amps, sp, bias, latent
+):
+    """The MPC's residuals, Jacobian (through dP/du) and LM solve for a voltage, PWM or power
+    input against the reference's, on random cases in the input's own unit."""
+    settings = expand(s)
+    mpc = kind_model(kind, supply, latent, **settings)
+    th = ref.Thermal(
+        input=kind, supply_v=supply, latent_heat_j_per_g=LATENT_J_PER_G if latent else 0.0
+    )
+    mem = set_history(mpc, hist)
+    u_prev, *rest = (in_kind(th, a) for a in amps)
+    uv = rest[: settings["nu"]]  # type: ignore[misc]
+    e, jac = mpc.residuals(t, u_prev, 2.0, sp, uv, 80.0, bias)
+    given_ = ref.MpcProblem(NPM, th, mpc.settings, t, mem, u_prev, 2.0, sp, bias)
+    e_ref, jac_ref = ref.mpc_residuals(given_, np.asarray(uv), 80.0)
+    scale = 1.0 + float(np.max(np.abs(e_ref)))
+    assert np.allclose(e, e_ref, rtol=1e-9, atol=1e-12 * scale)
+    jscale = 1.0 + float(np.max(np.abs(jac_ref)))
+    assert np.allclose(jac, jac_ref, rtol=1e-9, atol=1e-11 * jscale)
+    a = mpc.solve(t, u_prev, 2.0, sp, bias, trace=True)
+    b = ref.mpc_solve(given_)
+    lo, hi = mpc.settings["u_min"], mpc.settings["u_max"]
+    assert lo <= a["u"] <= hi
+    if not diverged_on_a_tie(a["trace"], b["trace"]):
+        assert abs(a["u"] - b["u"]) <= 1e-6 * (hi - lo) / 0.35, (a, b)
+        assert close(a["cost"], b["cost"], rel=1e-6)
