@@ -1014,6 +1014,51 @@ mod tests {
     }
 
     #[test]
+    fn a_pwm_input_tracks_in_duty_and_logs_its_power() {
+        use crate::thermal::Drive;
+        let vs = 12.0;
+        let mut m = model();
+        m.thermal.input = Drive::pwm(vs);
+        let th = m.thermal;
+        let r = th.resistance_ohm;
+        // The thesis's 0.15-0.5 A carried over to a duty of 12 V.
+        let (lo, hi) = (0.15f64 * 0.15 * r * r / 144.0, 0.5f64 * 0.5 * r * r / 144.0);
+        let s = ControllerSettings {
+            u_min_a: lo,
+            u_max_a: hi,
+            ..ControllerSettings::default()
+        };
+        let mut c = Controller::new(&m, s).unwrap();
+        let mut plant = ModelPlant::new();
+        let mut d: f64 = 0.0;
+        let mut tail = Vec::new();
+        for k in 0..3000 {
+            // The plant is heated by the same power: the current sqrt(D) Vs / R.
+            let y = plant.step(d.sqrt() * vs / r);
+            let out = c.step(&input(y, 0.02));
+            d = out.command_a;
+            assert!((lo..=hi).contains(&d), "{d}");
+            assert!((out.power_w - d * vs * vs / r).abs() <= 1e-12 * (1.0 + out.power_w));
+            if k >= 2500 {
+                tail.push(y - 0.02);
+            }
+        }
+        let rms = (tail.iter().map(|e| e * e).sum::<f64>() / tail.len() as f64).sqrt();
+        assert!(rms < 1e-3, "settled rms {rms}");
+        // The current input logs no power (its logs keep their fields); a duty above 1 is
+        // refused.
+        let mut cur = Controller::new(&model(), ControllerSettings::default()).unwrap();
+        assert!(cur.step(&input(0.03, 0.02)).power_w.is_nan());
+        let s = ControllerSettings {
+            u_min_a: 0.1,
+            u_max_a: 1.5,
+            ..ControllerSettings::default()
+        };
+        let e = Controller::new(&m, s).unwrap_err().to_string();
+        assert!(e.contains("duty"), "{e}");
+    }
+
+    #[test]
     fn a_settled_hold_keeps_its_target_and_anything_else_drops_it() {
         let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
         // The camera's noise: the estimate dithers, the last target stays.

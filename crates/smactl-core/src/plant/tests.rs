@@ -611,3 +611,104 @@ proptest! {
         }
     }
 }
+
+mod drives {
+    use super::*;
+    use crate::thermal::{Drive, InputKind};
+
+    fn run(drive: Drive, u: f64, steps: usize) -> (Plant, PlantSample) {
+        let mut p = Plant::new(quiet(PlantParams::flexinol_90c()), 3).unwrap();
+        let mut s = p.step_drive(drive, u, 0.0);
+        for _ in 0..steps {
+            s = p.step_drive(drive, u, 0.03);
+        }
+        (p, s)
+    }
+
+    #[test]
+    fn current_drive_is_step_bit_for_bit() {
+        let mut a = Plant::preset("flexinol_90c", 9).unwrap();
+        let mut b = a.clone();
+        for k in 0..500 {
+            let i = 0.15 + 0.35 * ((k as f64) * 0.01).sin().abs();
+            assert_eq!(a.step(i, 0.03), b.step_drive(Drive::CURRENT, i, 0.03));
+        }
+        assert_eq!(a.snapshot(), b.snapshot());
+        assert!(!a.snapshot().contains("drive"));
+    }
+
+    #[test]
+    fn pwm_heats_with_d_vs2_over_the_wires_own_resistance() {
+        // Duty D of 4 V (below the supply's current limit): the same heat as the current sqrt(D) Vs / R at every substep, so the
+        // wire settles where a current source of that equivalent current would with R fixed;
+        // the plant's R moves with the phase, so compare against the power balance itself.
+        let (p, s) = run(Drive::pwm(4.0), 0.036, 4000);
+        let r = s.resistance_true_ohm;
+        assert!(
+            (s.voltage_v / s.current_a - r).abs() < 1e-9 * r,
+            "V/I is the resistance"
+        );
+        assert!(
+            (s.voltage_v - 0.036 * 4.0).abs() < 1e-12,
+            "average voltage D Vs"
+        );
+        let power = 0.036 * 16.0 / r;
+        let i_eq = (power / r).sqrt();
+        let (_, c) = run(Drive::CURRENT, i_eq, 4000);
+        assert!(
+            (c.temperature_true_c - s.temperature_true_c).abs() < 0.5,
+            "{} {}",
+            c.temperature_true_c,
+            s.temperature_true_c
+        );
+        assert!(s.temperature_true_c > 60.0 && p.temperature_c() == s.temperature_true_c);
+        // A voltage V is V^2 / R; a power is itself.
+        let (_, v) = run(Drive::new(InputKind::Voltage, 0.0), i_eq * r, 4000);
+        assert!((v.temperature_true_c - s.temperature_true_c).abs() < 0.5);
+        let (_, w) = run(Drive::new(InputKind::Power, 0.0), power, 4000);
+        assert!((w.temperature_true_c - s.temperature_true_c).abs() < 0.5);
+    }
+
+    #[test]
+    fn out_of_range_inputs_are_clamped_and_flagged() {
+        let mut p = Plant::preset("flexinol_90c", 1).unwrap();
+        let d = Drive::pwm(12.0);
+        assert!(p.step_drive(d, 1.5, 0.03).input_fault);
+        assert!(p.step_drive(d, -0.1, 0.03).input_fault);
+        assert!(p.step_drive(d, f64::NAN, 0.03).input_fault);
+        assert!(!p.step_drive(d, 0.3, 0.03).input_fault);
+        let power = Drive::new(InputKind::Power, 0.0);
+        assert!(p.step_drive(power, -1.0, 0.03).input_fault);
+        // The supply's current limit: a full duty of 12 V into ~2.4 ohm would be 5 A.
+        let s = p.step_drive(d, 1.0, 0.03);
+        assert!(
+            s.current_true_a <= p.params().max_current_a + 1e-12,
+            "{s:?}"
+        );
+        // A snapshot keeps the drive; a restored plant goes on bit for bit.
+        let text = p.snapshot();
+        assert!(
+            text.contains(r#""drive":{"kind":"pwm","supply_v":12.0"#),
+            "{text}"
+        );
+        let mut q = Plant::from_snapshot(&text).unwrap();
+        assert_eq!(p.step_drive(d, 0.2, 0.03), q.step_drive(d, 0.2, 0.03));
+    }
+
+    proptest! {
+        #![proptest_config(crate::proptest_cases(32))]
+        #[test]
+        fn any_drive_never_panics_and_stays_physical(
+            kind in 0usize..4, u in -2.0f64..2.0, supply in 1.0f64..48.0, dt in 0.0f64..0.2,
+        ) {
+            let kind = [InputKind::Current, InputKind::Voltage, InputKind::Pwm, InputKind::Power][kind];
+            let d = Drive::new(kind, supply);
+            let mut p = Plant::preset("flexinol_90c", 2).unwrap();
+            for _ in 0..20 {
+                let s = p.step_drive(d, u, dt);
+                prop_assert!(s.temperature_true_c.is_finite() && s.strain.is_finite());
+                prop_assert!(s.current_true_a.abs() <= p.params().max_current_a + 1e-9);
+            }
+        }
+    }
+}
