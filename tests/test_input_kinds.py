@@ -1,0 +1,197 @@
+"""Input kinds end to end: a 0.5 mm x 1 m wire switched by PWM from a 12 V supply (not the
+default wire, not the default driver) in closed loop through `smactl sim` and through the CAN
+emulator's duty signal, and the config keys that set an actuator's input and its limits."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from smactl import _core
+from smactl.cli import main
+from smactl.config.load import validate_config
+from smactl.config.models import builtin_model_path
+from smactl.config.problems import ConfigError
+from smactl.daq.can import CanBackend
+from smactl.daq.emulator import DeviceEmulator, WireParams
+from smactl.experiments.report import metrics_for_run
+from smactl.loop.daemon.prepare import prepare
+from smactl.model.identify.thermal import current_range, thermal_for_wire
+from smactl.runlog import RunData
+from smactl.runner import ActuatorSpec, ControlLoop
+
+ENV = {"RUNTIME_DIRECTORY": "/run/test-smactl", "LOGS_DIRECTORY": "/var/log/test-smactl"}
+SUPPLY_V = 12.0
+#: The wire: 0.5 mm x 1 m, its convection by Morgan's law for 0.5 mm, the spring scaled with the
+#: cross-section (the default's stresses), so the default model's curves in temperature hold.
+WIRE = {
+    "diameter_m": 0.5e-3,
+    "length_m": 1.0,
+    "h_ref_w_per_m2_k": 37.74,
+    "spring_k_n_per_m": 193.7,
+    "spring_force_n": 34.3,
+}
+
+
+def pwm_model(path: Path, kind: str = "pwm", supply_v: float = SUPPLY_V) -> Path:
+    """The built-in model's curves on the 0.5 mm x 1 m wire's datasheet thermal model, driven by
+    `kind`; its identified range carried over to that input (`current_range`)."""
+    doc = json.loads(builtin_model_path().read_text())
+    th = thermal_for_wire(WIRE["diameter_m"], WIRE["length_m"]).with_input(kind, supply_v)
+    lo, hi = current_range(th)
+    doc["thermal"] = json.loads(th.to_json())
+    doc["provenance"] = {"identify": {"i_min_a": lo, "i_max_a": hi}, "source": __name__}
+    path.write_text(json.dumps(doc, indent=1))
+    return path
+
+
+def plant_file(path: Path) -> Path:
+    """The simulated wire with its PWM driver, as a plant file."""
+    params = "\n".join(f"{k} = {v!r}" for k, v in WIRE.items())
+    path.write_text(
+        f'preset = "flexinol_90c"\ninput = "pwm"\nsupply_v = {SUPPLY_V}\n[params]\n{params}\n'
+    )
+    return path
+
+
+def test_the_model_file_records_the_input_and_old_files_are_current(tmp_path: Path) -> None:
+    m = _core.Model.from_json(pwm_model(tmp_path / "m.json").read_text())
+    assert (m.thermal.input, m.thermal.supply_v, m.thermal.input_unit) == ("pwm", 12.0, "duty")
+    thermal = json.loads(m.to_json())["thermal"]
+    assert thermal["input"] == {"kind": "pwm", "supply_v": 12.0, "unit": "duty"}
+    old = _core.Model.from_json(builtin_model_path().read_text())
+    assert old.thermal.input == "current" and "input" not in json.loads(old.to_json())["thermal"]
+    lo, hi = current_range(m.thermal)
+    assert 0.0 < lo < hi <= 0.3, (lo, hi)  # duty of 12 V for this wire's 36-130 C
+
+
+def test_pwm_wire_tracks_steps_in_closed_loop_through_smactl_sim(tmp_path: Path, capsys) -> None:
+    model, plant = pwm_model(tmp_path / "m.json"), plant_file(tmp_path / "wire.toml")
+    out = tmp_path / "steps.mcap"
+    args = ["sim", "steps", "--model", str(model), "--plant", str(plant), "--quiet"]
+    assert main([*args, "--duration", "400", "--out", str(out)]) == 0
+    run = RunData.from_mcap(out)
+    a = run.actuator()
+    assert set(a.state["fault"]) == {"none"}
+    duty = a.control["command_a"]
+    lo, hi = current_range(_core.Model.from_json(model.read_text()).thermal)
+    assert np.all((duty >= lo - 1e-12) & (duty <= hi + 1e-12)), (duty.min(), duty.max())
+    assert duty.max() > 0.5 * hi  # it did drive the wire hot
+    # The logged power is the model's D Vs^2 / R with the R of the period (measured V/I).
+    r = a.state["resistance_ohm"]
+    power = a.control["power_w"]
+    ok = np.isfinite(r) & np.isfinite(power)
+    assert ok.mean() > 0.99
+    assert np.allclose(power[ok], duty[ok] * SUPPLY_V**2 / r[ok], rtol=1e-9)
+    f = metrics_for_run(run)
+    assert f["settled_rms"] < 1e-3 and f["unsettled_steps"] <= 1, f
+    print(f"pwm steps: settled rms {f['settled_rms']:.2e}, rms {f['rms']:.2e}")
+
+
+def _config(tmp_path: Path, **actuator: Any) -> dict[str, Any]:
+    plant = {"preset": "flexinol_90c", "params": WIRE, "input": "pwm", "supply_v": SUPPLY_V}
+    return {
+        "daq": {"backend": "sim", "options": {"plants": {"w": plant}}},
+        "actuator": [{"name": "w", **actuator}],
+    }
+
+
+def test_config_sets_the_input_and_limits_in_its_unit(tmp_path: Path) -> None:
+    current = pwm_model(tmp_path / "current.json", kind="current", supply_v=0.0)
+    c = validate_config(
+        _config(tmp_path, model=str(current), input="pwm", supply_v=12.0, u_min=0.02, u_max=0.25),
+        env=ENV,
+    )
+    (prepared,) = prepare(c)
+    # The model the actuator runs (and the log attaches) is driven by the config's input.
+    thermal = json.loads(prepared.model_bytes)["thermal"]
+    assert thermal["input"] == {"kind": "pwm", "supply_v": 12.0, "unit": "duty"}
+    settings = json.loads(prepared.spec.settings_json)
+    assert (settings["u_min_a"], settings["u_max_a"]) == (0.02, 0.25)
+    # The current input's config keys keep working (and mean A).
+    old = validate_config({"actuator": [{"name": "w", "u_min_a": 0.2, "u_max_a": 0.4}]}, env=ENV)
+    assert old.actuator[0].limits() == (0.2, 0.4)
+
+
+@pytest.mark.parametrize(
+    ("actuator", "says"),
+    [
+        ({"input": "pwm", "supply_v": 12.0, "u_max_a": 0.3}, "u_max_a are the current input"),
+        ({"input": "pwm", "supply_v": 12.0, "u_min": 0.0, "u_max": 1.5}, "at most 1.0 duty"),
+        ({"input": "voltage", "supply_v": 12.0, "u_min": 0.0, "u_max": 5.0}, "only a pwm input"),
+        ({"input": "pwm", "u_max": 0.2}, "set both u_min and u_max"),
+        ({"input": "power", "u_min": 0.0, "u_max": 500.0}, "at most 200.0 W"),
+    ],
+)
+def test_config_refuses_limits_not_in_the_inputs_unit(tmp_path: Path, actuator, says) -> None:
+    with pytest.raises(ConfigError, match=says) as err:
+        validate_config(_config(tmp_path, **actuator), env=ENV)
+    assert err.value.problems[0].key.startswith("actuator[0]")
+
+
+def test_a_pwm_model_needs_limits_in_duty(tmp_path: Path) -> None:
+    model = pwm_model(tmp_path / "m.json")
+    c = validate_config(_config(tmp_path, model=str(model)), env=ENV)
+    with pytest.raises(
+        ConfigError, match=r"actuator\[0\]\.u_max.*input is pwm: set u_min and u_max"
+    ):
+        prepare(c)
+    c = validate_config(_config(tmp_path, model=str(model), u_min=0.02, u_max=0.25), env=ENV)
+    assert json.loads(prepare(c)[0].model_bytes)["thermal"]["input"]["kind"] == "pwm"
+
+
+def test_pwm_closed_loop_through_the_can_emulators_duty_signal(tmp_path: Path) -> None:
+    """The control loop (MPC, duty limits) on the `can` backend with a PWM channel against the
+    device emulator on a virtual bus, in real time: Duty frames, not Current, and the wire
+    held near the setpoint."""
+    # The emulator's wire, ten times faster than Table 2.1's, PWM from a 2 V supply.
+    wire = WireParams(heat_capacity_j_per_k=0.03166 * 0.8368 / 10, supply_v=2.0)
+    bus = f"smactl-test-{uuid.uuid4().hex}"
+    th = _core.ThermalParams(
+        mass_g=0.03166 / 10, h0=55.0, h2=0.0, resistance_ohm=2.0, input="pwm", supply_v=2.0
+    )
+    doc = json.loads(builtin_model_path().read_text())
+    doc["thermal"] = json.loads(th.to_json())
+    model_json = json.dumps(doc)
+    lo, hi = th.input_for_power(0.05, 2.0), th.input_for_power(0.6, 2.0)
+    # A PI in duty per strain (IMC for this wire: -0.8 strain per unit duty at 72 C, tau 0.6 s).
+    pid = {"kp": -2.0, "ti": 0.6, "td": 0.0, "tt": 0.6}
+    settings = json.dumps({"u_min_a": lo, "u_max_a": hi, "pid": pid})
+    emu = DeviceEmulator("virtual", bus, channels=1, period_s=0.01, wire=wire).start()
+    backend = CanBackend(interface="virtual", channel=bus, timeout_s=0.25, inputs={"w": "pwm"})
+    logged: list[tuple[str, dict[str, Any]]] = []
+    try:
+        backend.open(["w"])
+        loop = ControlLoop(
+            backend,
+            [ActuatorSpec("w", model_json, settings, "default", "pid")],
+            0.03,
+            lambda topic, msg: logged.append((topic, msg)),
+        )
+        target = wire.strain(72.0)
+        loop.set_setpoint("w", target)
+        end = time.monotonic() + 12.0
+        while time.monotonic() < end:
+            loop.period()
+            time.sleep(0.03)
+        strain = [m["strain"] for t, m in logged if t == "/sma/w/state" and "strain" in m]
+        commands = [m["command_a"] for t, m in logged if t == "/sma/w/control"]
+    finally:
+        backend.close()
+        emu.stop()
+    assert emu.error is None, emu.error
+    frames = [c for c in emu.commands if c["Enable"]]
+    assert frames and all(c["Drive"] == 1 and c["Current"] == 0.0 for c in frames)
+    assert max(c["Duty"] for c in frames) == pytest.approx(max(commands), abs=2e-5)
+    assert all(lo - 1e-9 <= u <= hi + 1e-9 for u in commands if u > 0)
+    tail = np.asarray(strain[-100:])
+    err = float(np.sqrt(np.mean((tail - target) ** 2)))
+    assert math.isfinite(err) and err < 1e-4, (err, target, tail[-5:])
+    print(f"can pwm: target {target:.4f}, last 3 s rms error {err:.2e}")
