@@ -136,10 +136,13 @@ def prediction_figures(a: ActuatorData) -> dict[str, float]:
 
 
 def _closed_loop(a: ActuatorData, steps: bool) -> dict[str, float]:
+    """Tracking and effort figures; the effort's `current_rms_a` and slew are in the input's
+    unit (A for the current input), and with another input the energy is that of the logged
+    `power_w` (the command's power by the model) rather than `command^2 R`."""
     rows = np.flatnonzero(np.isfinite(a.state["setpoint"]) & np.isfinite(a.t))
     if len(rows) == 0:
         return analysis.tracking_figures([], [], [], [], None, steps)
-    return analysis.tracking_figures(
+    out = analysis.tracking_figures(
         a.t[rows],
         _reference(a)[rows],
         a.state["setpoint"][rows],
@@ -147,6 +150,12 @@ def _closed_loop(a: ActuatorData, steps: bool) -> dict[str, float]:
         _filled_resistance(a, rows),
         steps=steps,
     )
+    power = a.control.get("power_w")
+    if power is not None and len(power) == len(a.t) and np.isfinite(power[rows]).any():
+        p, t = power[rows], a.t[rows]
+        ok = np.isfinite(p)
+        out["energy_j"] = float(np.sum(0.5 * (p[ok][1:] + p[ok][:-1]) * np.diff(t[ok])))
+    return out
 
 
 def _span(a: ActuatorData) -> dict[str, float]:

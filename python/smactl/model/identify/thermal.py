@@ -66,13 +66,15 @@ def thermal_for_plant(plant: str | PlantConfig) -> _core.ThermalParams:
     """The thermal parameters a user of a simulated wire knows: its geometry (`thermal_for_wire`
     of its diameter and length; `plant` a preset name or a `PlantConfig`). What a datasheet does
     not say (the +10 K batch, the 10 % stronger convection and lower heat capacity of
-    `flexinol_90c_thermal10`) stays unknown, as on a real bench."""
+    `flexinol_90c_thermal10`) stays unknown, as on a real bench. Driven as the plant is (its
+    `input` and `supply_v`: then the protocol's range and rate are in that input's unit)."""
     config = PlantConfig.of(plant)
     try:
         p = config.effective_params()
     except DaqError as e:
         raise IdentifyError(str(e)) from e
-    return thermal_for_wire(p["diameter_m"], p["length_m"])
+    thermal = thermal_for_wire(p["diameter_m"], p["length_m"])
+    return thermal if config.input in (None, "current") else thermal.with_input(*config.drive())
 
 
 def current_range(thermal: _core.ThermalParams) -> tuple[float, float]:
