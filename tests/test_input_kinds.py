@@ -147,6 +147,31 @@ def test_a_pwm_model_needs_limits_in_duty(tmp_path: Path) -> None:
     assert json.loads(prepare(c)[0].model_bytes)["thermal"]["input"]["kind"] == "pwm"
 
 
+@pytest.mark.parametrize(
+    "daq",
+    [
+        {"backend": "sim", "options": {}},
+        {"backend": "sim", "options": {"plants": {"w": {"input": "voltage"}}}},
+        {"backend": "can", "options": {"interface": "virtual", "channel": "x"}},
+    ],
+)
+def test_the_backends_driver_must_be_the_actuators_input(tmp_path: Path, daq) -> None:
+    """A pwm actuator on a simulated plant or a CAN channel driven by something else (a
+    current, the default) is refused before anything is driven, naming both."""
+    model = pwm_model(tmp_path / "m.json")
+    c = validate_config(
+        {**_config(tmp_path, model=str(model), u_min=0.02, u_max=0.25), "daq": daq}, env=ENV
+    )
+    with pytest.raises(ConfigError, match=r"actuator\[0\]\.input = 'pwm': the (sim|can) backend"):
+        prepare(c)
+    can = {"backend": "can", "options": {**daq["options"], "inputs": {"w": "pwm"}}}
+    if daq["backend"] == "can":
+        c = validate_config(
+            {**_config(tmp_path, model=str(model), u_min=0.02, u_max=0.25), "daq": can}, env=ENV
+        )
+        assert prepare(c)[0].spec.name == "w"
+
+
 def test_pwm_closed_loop_through_the_can_emulators_duty_signal(tmp_path: Path) -> None:
     """The control loop (MPC, duty limits) on the `can` backend with a PWM channel against the
     device emulator on a virtual bus, in real time: Duty frames, not Current, and the wire

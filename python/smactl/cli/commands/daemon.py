@@ -370,7 +370,13 @@ def register(sub: Any) -> None:
         metavar="STRAIN",
         help="strain setpoint (fraction, or a percentage like 2%%)",
     )
-    p.add_argument("--current", type=_number, metavar="A", help="open-loop current (A) instead")
+    p.add_argument(
+        "--current",
+        type=_number,
+        metavar="U",
+        help="open-loop command instead, in the actuator's input unit (A for a current input; "
+        "V, a PWM duty or W for the others)",
+    )
     _client_options(p)
     p.set_defaults(func=_set)
 

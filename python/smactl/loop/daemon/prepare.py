@@ -59,6 +59,21 @@ def drive_model(act: ActuatorConfig, text: str, source: str) -> str:
     return with_input(text, kind, act.supply_v, source)
 
 
+def backend_drive(config: Config, name: str) -> str | None:
+    """The driver a built-in backend applies to actuator `name` by its `[daq.options]`: a sim
+    plant's `input`, a can channel's `inputs` entry (current when unset); None for any other
+    backend (a plugin says nothing of its driver)."""
+    options = config.daq.options
+    if config.daq.backend == "sim":
+        plants = options.get("plants") or {}
+        plant = plants.get(name, options.get("default")) or {}
+        return str(plant.get("input") or "current") if isinstance(plant, dict) else None
+    if config.daq.backend == "can":
+        inputs = options.get("inputs") or {}
+        return str(inputs.get(name, "current")) if isinstance(inputs, dict) else None
+    return None
+
+
 def input_limits_problem(act: ActuatorConfig, model: _core.Model) -> str | None:
     """Why the actuator's limits do not fit its input (the model's unless the config sets
     one), or None: an input other than current needs u_min / u_max, within its ceiling."""
@@ -104,6 +119,18 @@ def prepare(config: Config) -> list[PreparedActuator]:
             continue
         if model_json != raw.decode("utf-8"):
             raw = model_json.encode("utf-8")
+        kind = parse_model(model_json, str(path)).thermal.input
+        other = backend_drive(config, act.name)
+        if other is not None and other != kind:
+            problems.append(
+                Problem(
+                    f"{key}.input",
+                    kind,
+                    f"the {config.daq.backend} backend drives actuator {act.name!r} by {other} "
+                    f"(its [daq.options]); the actuator's input must be the same",
+                )
+            )
+            continue
         refused = input_limits_problem(act, parse_model(model_json, str(path)))
         if refused is not None:
             problems.append(
