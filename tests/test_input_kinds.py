@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from daemon_helpers import DaemonProc, make_config
+from daemon_logs import only_log, validate_all
 from smactl import _core
 from smactl.cli import main
 from smactl.config.load import validate_config
@@ -23,6 +25,7 @@ from smactl.daq.can import CanBackend
 from smactl.daq.emulator import DeviceEmulator, WireParams
 from smactl.experiments.report import metrics_for_run
 from smactl.loop.daemon.prepare import prepare
+from smactl.mcaplog import read_log
 from smactl.model.identify.thermal import current_range, thermal_for_wire
 from smactl.runlog import RunData
 from smactl.runner import ActuatorSpec, ControlLoop
@@ -220,3 +223,47 @@ def test_pwm_closed_loop_through_the_can_emulators_duty_signal(tmp_path: Path) -
     err = float(np.sqrt(np.mean((tail - target) ** 2)))
     assert math.isfinite(err) and err < 1e-4, (err, target, tail[-5:])
     print(f"can pwm: target {target:.4f}, last 3 s rms error {err:.2e}")
+
+
+def test_smactl_run_drives_a_pwm_sim_wire(tmp_path: Path, sockdir: Path) -> None:
+    """`smactl run` (a real subprocess) on the sim backend with the PWM wire: MPC in duty, the
+    commands within the configured duty range, the log valid under its schemas with `power_w`
+    beside each command, and a clean stop at zero."""
+    sock, logs = sockdir / "s.sock", tmp_path / "logs"
+    model = pwm_model(tmp_path / "m.json")
+    plant = {"preset": "flexinol_90c", "params": WIRE, "input": "pwm", "supply_v": SUPPLY_V}
+    actuator = {
+        "name": "wire1",
+        "model": model,
+        "input": "pwm",
+        "supply_v": SUPPLY_V,
+        "u_min": 0.02,
+        "u_max": 0.25,
+        "setpoint": 0.03,
+    }
+    cfg = make_config(
+        tmp_path / "c.toml",
+        socket_path=sock,
+        log_dir=logs,
+        actuators=[actuator],
+        options={"plants": {"wire1": plant}},
+    )
+    d = DaemonProc(cfg, sock)
+    try:
+        d.wait_ready()
+        st = d.wait_until(3.0)
+        a = st["actuators"]["wire1"]
+        assert a["fault"] == "none" and 0.02 <= a["command_a"] <= 0.25, a
+        assert d.stop() == 0
+    finally:
+        d.kill()
+    log = read_log(only_log(logs))
+    assert log.complete
+    validate_all(log)
+    control = [m.data for m in log.messages if m.topic == "/sma/wire1/control"]
+    duty = [c["command_a"] for c in control]
+    assert max(duty) > 0.02 and all(u == 0.0 or 0.02 <= u <= 0.25 for u in duty)
+    assert duty[-1] == 0.0  # the stop's zeroing period
+    assert sum(c.get("power_w") is not None for c in control) > 0.9 * len(control)
+    (attached,) = [v for k, v in log.attachments.items() if k.startswith("model/")]
+    assert json.loads(attached)["thermal"]["input"]["kind"] == "pwm"
