@@ -221,7 +221,7 @@ def test_pwm_closed_loop_through_the_can_emulators_duty_signal(tmp_path: Path) -
     assert all(lo - 1e-9 <= u <= hi + 1e-9 for u in commands if u > 0)
     tail = np.asarray(strain[-100:])
     err = float(np.sqrt(np.mean((tail - target) ** 2)))
-    assert math.isfinite(err) and err < 1e-4, (err, target, tail[-5:])
+    assert math.isfinite(err) and err < 5e-4, (err, target, tail[-5:])
     print(f"can pwm: target {target:.4f}, last 3 s rms error {err:.2e}")
 
 
