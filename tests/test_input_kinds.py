@@ -139,6 +139,21 @@ def test_config_refuses_limits_not_in_the_inputs_unit(tmp_path: Path, actuator, 
     assert err.value.problems[0].key.startswith("actuator[0]")
 
 
+def test_limits_of_the_models_input_are_checked_against_its_ceiling(tmp_path: Path) -> None:
+    """With `input` unset the ceiling is the model's input's: 150 W is fine for a power model,
+    a duty of 1.5 is not for a pwm one."""
+    power = pwm_model(tmp_path / "p.json", kind="power", supply_v=0.0)
+    sim = {"backend": "sim", "options": {"plants": {"w": {"input": "power"}}}}
+    c = validate_config(
+        {**_config(tmp_path, model=str(power), u_min=0.5, u_max=150.0), "daq": sim}, env=ENV
+    )
+    assert json.loads(prepare(c)[0].spec.settings_json)["u_max_a"] == 150.0
+    pwm = pwm_model(tmp_path / "m.json")
+    c = validate_config(_config(tmp_path, model=str(pwm), u_min=0.02, u_max=1.5), env=ENV)
+    with pytest.raises(ConfigError, match=r"u_max = 1\.5: at most 1\.0 duty for a pwm input"):
+        prepare(c)
+
+
 def test_a_pwm_model_needs_limits_in_duty(tmp_path: Path) -> None:
     model = pwm_model(tmp_path / "m.json")
     c = validate_config(_config(tmp_path, model=str(model)), env=ENV)

@@ -521,7 +521,8 @@ class ActuatorConfig(_Section):
             )
         if {"u_min", "u_max"} & self.model_fields_set and amps:
             raise ValueError("set u_min/u_max or u_min_a/u_max_a, not both")
-        if self.u_max is not None and self.u_max > ceiling:
+        # With the model's input (unset here) its ceiling is checked once the model is read.
+        if self.input is not None and self.u_max is not None and self.u_max > ceiling:
             raise ValueError(f"u_max = {self.u_max}: at most {ceiling} {unit} for a {kind} input")
         if (self.u_min is None) != (self.u_max is None):
             raise ValueError("set both u_min and u_max (or neither, for the current input)")

@@ -119,7 +119,8 @@ def prepare(config: Config) -> list[PreparedActuator]:
             continue
         if model_json != raw.decode("utf-8"):
             raw = model_json.encode("utf-8")
-        kind = parse_model(model_json, str(path)).thermal.input
+        running = parse_model(model_json, str(path))
+        kind = running.thermal.input
         other = backend_drive(config, act.name)
         if other is not None and other != kind:
             problems.append(
@@ -131,7 +132,7 @@ def prepare(config: Config) -> list[PreparedActuator]:
                 )
             )
             continue
-        refused = input_limits_problem(act, parse_model(model_json, str(path)))
+        refused = input_limits_problem(act, running)
         if refused is not None:
             problems.append(
                 Problem(f"{key}.u_max", act.u_max, f"{refused} (actuator {act.name!r})")
