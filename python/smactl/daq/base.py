@@ -100,7 +100,8 @@ class DaqBackend(Protocol):
         ...
 
     def command(self, currents: Mapping[str, float]) -> None:
-        """Set each named actuator's current (A); already clamped by the caller."""
+        """Set each named actuator's command, in its input's unit (A for a current input, V,
+        a PWM duty or W for the others); already clamped by the caller."""
         ...
 
     def advance(self, dt: float) -> None:
