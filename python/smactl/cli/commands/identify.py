@@ -159,9 +159,15 @@ def _settings(
         lo, hi = limits
         for name, v in (("--i-min", s.i_min_a), ("--i-max", s.i_max_a)):
             if not lo <= v <= hi:
+                if thermal.input == "current":
+                    raise IdentifyError(
+                        f"{name} {v} A is outside the actuator's configured current range "
+                        f"[u_min_a, u_max_a] = [{lo}, {hi}] A"
+                    )
+                unit = thermal.input_unit
                 raise IdentifyError(
-                    f"{name} {v} A is outside the actuator's configured current range "
-                    f"[u_min_a, u_max_a] = [{lo}, {hi}] A"
+                    f"{name} {v} {unit} is outside the actuator's configured {thermal.input} "
+                    f"range [u_min, u_max] = [{lo}, {hi}] {unit}"
                 )
     return s
 
@@ -194,6 +200,9 @@ class _Source:
     ts: float | None
     info: dict[str, Any]
     attachments: list[LogAttachment]
+    #: The actuator's configured `(input, supply_v)`, None where the config names none: the
+    #: protocol then runs in that input's unit.
+    drive: tuple[str, float] | None = None
 
 
 def _backend(args: argparse.Namespace) -> _Source:
@@ -220,9 +229,17 @@ def _backend(args: argparse.Namespace) -> _Source:
         daq = create_backend(cfg.daq.backend, cfg.daq.options)
         info: dict[str, Any] = {"name": cfg.daq.backend, "config": Path(args.config).name}
         att = [LogAttachment("config.toml", (cfg.text or "").encode(), "application/toml")]
-        limits = (act.u_min_a, act.u_max_a)
+        drive = None if act.input is None else (act.input, act.supply_v or 0.0)
         return _Source(
-            daq, actuator, names, cfg.sensor_names(), limits, cfg.daemon.period_s, info, att
+            daq,
+            actuator,
+            names,
+            cfg.sensor_names(),
+            act.limits(),
+            cfg.daemon.period_s,
+            info,
+            att,
+            drive,
         )
     actuator = args.actuator or DEFAULT_ACTUATOR
     name = args.backend or "sim"
@@ -281,6 +298,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
         src = _backend(args)
         daq, actuator, info = src.daq, src.actuator, src.info
         thermal = _thermal(args.thermal) or _known_thermal(daq, actuator)
+        if src.drive is not None:
+            try:
+                thermal = thermal.with_input(*src.drive)
+            except _core.SmactlError as e:
+                raise IdentifyError(f"actuator {actuator!r}: {e}") from e
         if args.latent_heat is not None:
             thermal = with_latent_heat(thermal, args.latent_heat)
         settings = _settings(args, src.limits, src.ts, thermal)
