@@ -43,3 +43,31 @@ fn plant_step_does_not_allocate() {
     assert!(sink.is_finite());
     assert_eq!(n, 0, "Plant::step allocated {n} times");
 }
+
+#[test]
+fn plant_step_drive_does_not_allocate() {
+    use smactl_core::thermal::{Drive, InputKind};
+    let mut plant = Plant::new(PlantParams::flexinol_90c(), 2).unwrap();
+    let drives = [
+        Drive::pwm(12.0),
+        Drive::new(InputKind::Voltage, 0.0),
+        Drive::new(InputKind::Power, 0.0),
+    ];
+    let mut sink = 0.0;
+    let n = allocations(|| {
+        for k in 0..900 {
+            let d = drives[k % 3];
+            let u = match (d.kind, k % 89) {
+                (_, 0) => f64::NAN,
+                (_, 1) => -1.0,
+                (InputKind::Pwm, _) => 0.01 + 0.005 * (k as f64 * 0.02).sin(),
+                (InputKind::Voltage, _) => 0.8 + 0.1 * (k as f64 * 0.02).sin(),
+                _ => 0.3 + 0.05 * (k as f64 * 0.02).sin(),
+            };
+            let s = plant.step_drive(d, u, 0.03);
+            sink += s.strain + s.xi + s.current_a;
+        }
+    });
+    assert!(sink.is_finite());
+    assert_eq!(n, 0, "Plant::step_drive allocated {n} times");
+}
