@@ -103,8 +103,8 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
         assert r.returncode == 2 and "[0, 0.04]" in r.stderr
         assert d.cli("set", "0.02").returncode == 0
 
-        # a bad file keeps the old (reloaded) config and says why
-        cfg_path.write_text(cfg_path.read_text().replace("u_max_a = 0.45", "u_max_a = 5.0"))
+        # a bad file (u_max_a above the 6.5 A bound) keeps the old (reloaded) config, says why
+        cfg_path.write_text(cfg_path.read_text().replace("u_max_a = 0.45", "u_max_a = 7.0"))
         d.send(signal.SIGHUP)
         while d.status()["reload"]["count"] < 2:
             assert time.monotonic() < end
