@@ -126,3 +126,31 @@ def test_self_clearing_faults_are_refused_on_hardware(
     code = d.wait(timeout=60)
     assert code == 1
     assert "self_clearing_faults" in d.stderr and "simulated backends only" in d.stderr
+
+
+def test_a_state_file_that_cannot_be_written_is_said_and_the_latch_held(
+    tmp_path: Path, sockdir: Path, model_file: Path
+) -> None:
+    """The state file is written off the loop's thread; a write that fails is an event and a
+    line on stderr, and the actuator stays latched (the loop holds it; a restart would not)."""
+    sock = sockdir / "w.sock"
+    cfg = _config(tmp_path, sock, model_file)
+    d = DaemonProc(cfg, sock)
+    try:
+        d.wait_ready()
+        _wait(d, lambda a: a["command_a"] > 0.0)
+        (tmp_path / "state" / "latches.json").mkdir()  # the rename over it fails
+        (tmp_path / "ctl" / "stale").touch()
+        _wait(d, lambda a: a["fault"] == "sensor_stale" and a["command_a"] == 0.0)
+        (tmp_path / "ctl" / "stale").unlink()
+        st = d.wait_until(d.status()["t"] + 0.3)
+        assert st["actuators"]["wire1"]["latch"]["code"] == "sensor_stale"
+        assert d.stop() == 0
+    finally:
+        d.kill()
+    (log,) = (tmp_path / "logs").glob("*.mcap")
+    failed = [e for e in read_log(log).topic("/events") if e["code"] == "latch_save_failed"]
+    assert failed and failed[0]["level"] == "critical"
+    assert "cannot save the latched faults" in failed[0]["message"]
+    assert "latches.json" in failed[0]["message"]
+    assert "error: cannot save the latched faults" in d.stderr

@@ -114,6 +114,7 @@ class Daemon:
         self._log_failed = False
         self.latch_path = Path()
         self._latches_saved = 0
+        self.latch_writer: latches.LatchWriter | None = None
         self._wake_r: int | None = None
 
     # -- the outside's handles ---------------------------------------------------------------
@@ -294,6 +295,14 @@ class Daemon:
         if self.server is not None:
             self.server.stop()
             self.server = None
+        if self.loop is not None:
+            self._save_latches()  # a change in the last period too
+        if self.latch_writer is not None:
+            if not self.latch_writer.close():
+                self.say(f"error: the latched faults may not be saved in {self.latch_path}")
+            if self.loop is not None:
+                self._latch_failures()
+            self.latch_writer = None
         if self.log is not None:
             t = self.loop.t_last if self.loop is not None else 0.0
             s = self.stats.summary()
@@ -451,15 +460,22 @@ class Daemon:
         self._latches_saved = self.loop.latch_changes
 
     def _save_latches(self) -> None:
-        """The latches to the state file when they changed (rare: a fault or a clear)."""
+        """The latches to the state file when they changed (rare: a fault or a clear), and the
+        failures of earlier writes said."""
         assert self.loop
+        self._latch_failures()
         if self.loop.latch_changes == self._latches_saved:
             return
         self._latches_saved = self.loop.latch_changes
-        try:
-            latches.save(self.latch_path, self.loop.latches)
-        except OSError as err:  # the loop still holds them; a restart would not
-            msg = f"cannot save the latched faults to {self.latch_path}: {err}"
+        if self.latch_writer is None:
+            self.latch_writer = latches.LatchWriter(self.latch_path)
+        self.latch_writer.submit(self.loop.latches)
+
+    def _latch_failures(self) -> None:
+        """The state file's failed writes, said: the loop still holds the latches; a restart
+        would not."""
+        assert self.loop
+        for msg in self.latch_writer.failures() if self.latch_writer else ():
             self.say(f"error: {msg}")
             self.loop.event("critical", "latch_save_failed", msg, None)
 
