@@ -86,6 +86,7 @@ class Rig:
                 time.sleep(self._next - now)
             self._next = max(self._next + TS, time.monotonic() - TS / 2)
         if self.emulator is not None:
+            self.emulator.sync()  # the frames sent so far taken, however loaded the machine
             self.device_a.append(self.emulator.state(0)[0])
         self.loop.period()
         self.active.append(self.daq.last_active)

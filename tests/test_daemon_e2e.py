@@ -498,16 +498,16 @@ def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
     state = log.topic("/sma/wire1/state")
     control = log.topic("/sma/wire1/control")
     sp = [s["setpoint"] for s in state]
-    # the steps: each level held 0.3 s (10 periods, +-1 for the clock), in order
+    # the steps, in order, each level held 0.3 s of the loop's time from the period the
+    # trajectory began: the level changes in the first period at or after each 0.3 s (judged in
+    # loop time, not in periods counted: on a loaded machine a late period skips deadlines)
     i0 = sp.index(0.01)
-    runs: list[list[float]] = []
-    for x in sp[i0:]:
-        if runs and runs[-1][0] == x:
-            runs[-1].append(x)
-        else:
-            runs.append([x])
-    assert [r[0] for r in runs[:3]] == [0.01, 0.025, 0.04]
-    assert all(abs(len(r) - 0.3 / period) <= 1 for r in runs[:2])
+    t0 = state[i0]["t"]
+    for n, level in enumerate((0.025, 0.04), start=1):
+        j = sp.index(level, i0)
+        assert set(sp[i0:j]) <= {0.01, 0.025}
+        edge = t0 + 0.3 * n  # +- rounding: the loop's t is a sum of periods
+        assert state[j - 1]["t"] < edge + 1e-6 and state[j]["t"] > edge - 1e-6, (n, edge)
     # the file: a ramp 0.02 -> 0.03 over 1 s, then held
     ramp = [
         s

@@ -116,7 +116,8 @@ def test_faults_are_confined_to_their_actuator_and_say_why(tmp_path: Path, sockd
                 "model": model_file,
                 "mode": "pid",
                 "setpoint": 0.0,
-                "temp_max_c": 40.0,
+                # the estimate is cut temp_margin_c (15 C) below temp_max_c: at 40 C
+                "temp_max_c": 55.0,
             },
         ],
     )

@@ -147,7 +147,7 @@ def test_reads_return_the_latest_sample_at_or_before_the_time(synthetic, steps):
         a = s.actuators["wire1"]
         assert a.t == rec["t"][i] and a.t <= now + ALIGN_S and a.t >= last_t
         last_t = a.t
-        got = (a.strain, a.current_a, a.voltage_v, a.strain_true, a.temperature_true_c)
+        got = tuple(getattr(a, k) for k in MEASURED_KEYS)  # each key is a sample's field
         want = tuple(float(rec[k][i]) for k in MEASURED_KEYS)
         assert all(
             x == y or (math.isnan(x) and math.isnan(y)) for x, y in zip(got, want, strict=True)

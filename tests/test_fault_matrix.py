@@ -384,9 +384,10 @@ def _check_device(run: Run, row: Row, k_safe: int) -> int:
     state (its own heartbeat timeout where no command reaches it); the periods it took."""
     dev = run.rig.device_a
     assert dev[run.k_fault - 1] > 0.0
-    # One period for the zero to reach the device, one for its thread (it shares the GIL with
-    # the loop here); where nothing reaches it, its own heartbeat timeout.
-    lag = math.ceil(DEVICE_TIMEOUT_MS / 1000 / TS) + 1 if row.device_alone else 2
+    # The zero sent in the safe period is at the device when the next one begins (the rig
+    # waits for the device's thread to take what was sent: `DeviceEmulator.sync`); where
+    # nothing reaches it, its own heartbeat timeout.
+    lag = math.ceil(DEVICE_TIMEOUT_MS / 1000 / TS) + 1 if row.device_alone else 1
     zero = next(k for k in range(k_safe, len(dev)) if dev[k] == 0.0)
     assert zero <= k_safe + lag, (zero, k_safe, dev[k_safe : k_safe + lag + 2])
     assert all(d == 0.0 for d in dev[zero:]), dev[zero:]

@@ -144,6 +144,8 @@ class DeviceEmulator:
         self.garbled_in = 0
         self.commands: deque[dict[str, float]] = deque(maxlen=10_000)
         self.error: BaseException | None = None
+        self._turns = 0  # the device loop's iterations (`sync`)
+        self._turned = threading.Condition()
 
     # -- control ---------------------------------------------------------------------------
 
@@ -181,6 +183,15 @@ class DeviceEmulator:
     def send_raw(self, frame: can.Message) -> None:
         """Put any frame on the bus (garbage injection)."""
         self._bus.send(frame)
+
+    def sync(self, timeout_s: float = 1.0) -> bool:
+        """Wait until the device has taken every frame sent before the call (a whole turn of its
+        loop begun after it), as a device on its own processor would have by then; False if it
+        did not within `timeout_s`. Tests call it before reading `state` so that the device's
+        thread being starved on a loaded machine is not taken for the host being late."""
+        with self._turned:
+            goal = self._turns + 2
+            return self._turned.wait_for(lambda: self._turns >= goal, timeout_s)
 
     def state(self, ch: int) -> tuple[float, float, float]:
         """(applied current A, temperature C, strain) of channel `ch`, now."""
@@ -230,6 +241,9 @@ class DeviceEmulator:
             if now >= next_hb:
                 self._send_heartbeat()
                 next_hb = max(next_hb + self.heartbeat_s, now)
+            with self._turned:
+                self._turns += 1
+                self._turned.notify_all()
 
     def _receive(self, frame: can.Message) -> None:
         try:
