@@ -1,0 +1,119 @@
+"""MATLAB `.mat` files: v5 (and v4/v6/v7) through `scipy.io.loadmat`, v7.3 (HDF5) through
+h5py, imported only then (the `mat73` extra). A variable is named by its path: `pos` at the top,
+`run1.pos` for field `pos` of struct `run1` (or HDF5 group `run1`); `group` is put in front of
+every name. A vector may be a row or a column; a matrix is refused (name one of its columns by
+storing it as a vector)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smactl.importing.errors import ImportDataError
+from smactl.importing.sources.columns import Column, missing
+
+#: What an HDF5 file begins with (after MATLAB's 512-byte header).
+_HDF5 = b"\x89HDF\r\n\x1a\n"
+#: The extra that brings h5py.
+EXTRA = "mat73"
+
+
+def _is_v73(path: Path) -> bool:
+    with open(path, "rb") as f:
+        head = f.read(520)
+    return head[512:520] == _HDF5 or head[:8] == _HDF5
+
+
+def _walk(prefix: str, obj: Any) -> Iterator[tuple[str, Any]]:
+    """(path, leaf) of everything in a loadmat(simplify_cells=True) dict."""
+    for key, value in obj.items():
+        if key.startswith("__"):
+            continue
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            yield from _walk(f"{name}.", value)
+        else:
+            yield name, value
+
+
+def _describe(value: Any) -> str:
+    a = np.asarray(value) if not isinstance(value, str) else None
+    if a is None or a.dtype == object:
+        return type(value).__name__
+    return f"{a.dtype.name} {'x'.join(map(str, a.shape)) or 'scalar'}"
+
+
+def _vector(path: Path, name: str, value: Any, shape_text: str) -> Column:
+    try:
+        a = np.asarray(value)
+        if a.dtype.kind not in "iufb":
+            raise TypeError
+    except (TypeError, ValueError):
+        raise ImportDataError(
+            f"{path}: variable {name!r} is {shape_text}, expected a numeric vector"
+        ) from None
+    if a.ndim > 1 and sum(d > 1 for d in a.shape) > 1:
+        raise ImportDataError(
+            f"{path}: variable {name!r} is a {shape_text} matrix, expected a vector (one column)"
+        )
+    return Column.full(a.astype(np.float64).ravel())
+
+
+def _read_v5(path: Path, names: Sequence[str]) -> dict[str, Column]:
+    from scipy.io import loadmat
+    from scipy.io.matlab import MatReadError
+
+    try:
+        contents = loadmat(path, simplify_cells=True)
+    except (MatReadError, ValueError, OSError) as e:
+        raise ImportDataError(f"{path}: not a readable MAT file: {e}") from e
+    leaves = dict(_walk("", contents))
+    out = {}
+    for name in names:
+        if name not in leaves:
+            held = [f"{k} ({_describe(v)})" for k, v in leaves.items()]
+            raise missing(path, "variable", name, held, f"{len(held)} variable(s)")
+        out[name] = _vector(path, name, leaves[name], _describe(leaves[name]))
+    return out
+
+
+def _read_v73(path: Path, names: Sequence[str]) -> dict[str, Column]:
+    try:
+        import h5py
+    except ImportError:
+        raise ImportDataError(
+            f"{path}: a MATLAB v7.3 (HDF5) file needs h5py: pip install 'smactl[{EXTRA}]' "
+            "(or save it in MATLAB with -v7)"
+        ) from None
+    out = {}
+    with h5py.File(path, "r") as f:
+        datasets: dict[str, Any] = {}
+
+        def visit(key: str, obj: Any) -> None:
+            if isinstance(obj, h5py.Dataset) and not key.startswith("#"):
+                datasets[key.replace("/", ".")] = obj
+
+        f.visititems(visit)
+        for name in names:
+            ds = datasets.get(name)
+            if ds is None:
+                held = [
+                    f"{k} ({ds_.dtype.name} {'x'.join(map(str, ds_.shape))})"
+                    for k, ds_ in datasets.items()
+                ]
+                raise missing(path, "variable", name, held, f"{len(held)} variable(s)")
+            shape = f"{ds.dtype.name} {'x'.join(map(str, ds.shape))}"
+            out[name] = _vector(path, name, ds[()], shape)
+    return out
+
+
+def read_mat(path: Path, names: Sequence[str], group: str | None = None) -> dict[str, Column]:
+    """The variables `names` (inside struct `group` if given) of a MAT file, keyed by the
+    names asked for."""
+    full = {n: f"{group}.{n}" if group else n for n in names}
+    reader = _read_v73 if _is_v73(path) else _read_v5
+    got = reader(path, list(dict.fromkeys(full.values())))
+    return {n: got[full[n]] for n in names}
