@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from smactl.importing.build import ImportedRecord
-from smactl.mcaplog import ACTUATOR_STATE, LogAttachment, run_metadata
+from smactl.mcaplog import ACTUATOR_STATE, LogAttachment, extended_schema, run_metadata
 from smactl.mcaplog.sink import McapSink
 
 #: The `run` metadata's backend and experiment.
@@ -55,13 +55,12 @@ def _num(description: str) -> dict[str, str]:
 
 
 #: JSON schema of an imported log's `/sma/ID/state`: the record's state fields and the import's.
-STATE_SCHEMA: dict[str, Any] = {
-    **ACTUATOR_STATE,
-    "title": "smactl.ImportedState",
-    "description": "One control period of an imported recording: the record's state fields "
-    "and the driver's command in its own unit.",
-    "properties": {
-        **ACTUATOR_STATE["properties"],
+STATE_SCHEMA: dict[str, Any] = extended_schema(
+    ACTUATOR_STATE,
+    "smactl.ImportedState",
+    "One control period of an imported recording: the record's state fields and the driver's "
+    "command in its own unit.",
+    {
         "k": {"type": "integer", "description": "the period's index in the record"},
         "input": _num(
             "the driver's command from t to t + period, its held value averaged, in the "
@@ -76,8 +75,8 @@ STATE_SCHEMA: dict[str, Any] = {
         "command_a": _num("current input: the current from t to t + period [A]"),
         "applied_a": _num("current input: the current over the period before t [A]"),
     },
-    "required": [*ACTUATOR_STATE["required"], "k"],
-}
+    ["k"],
+)
 
 
 def _value(x: float) -> float | None:
@@ -183,6 +182,7 @@ def write_log(
         LogAttachment(MAPPING_ATTACHMENT, mapping_text.encode(), "application/toml"),
     ]
     topic = state_topic(actuator)
+    output = plan.output.column or f"{plan.output.topic}:{plan.output.field}"
     sink = McapSink(
         path,
         run=meta,
@@ -203,7 +203,7 @@ def write_log(
                     "level": "warning",
                     "code": "import_gap",
                     "message": f"no valid output from t = {first:.3f} to {last:.3f} s (a gap "
-                    f"or nan in the recording, not interpolated over)",
+                    f"or nan in output {output!r}, not interpolated over)",
                     "actuator": actuator,
                 },
             )

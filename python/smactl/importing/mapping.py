@@ -18,9 +18,18 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from smactl.config.parse import parse_toml
 from smactl.config.problems import MISSING, ConfigError, Problem, from_validation
@@ -111,8 +120,30 @@ class ChannelSpec(_Table):
     )
 
 
-class InputSpec(ChannelSpec):
+class _KindUnits(ChannelSpec):
+    """A channel whose units depend on its kind (the input) or quantity (the output), the
+    field declared before `unit`."""
+
+    CHANNEL: ClassVar[str]
+    KIND_KEY: ClassVar[str]
+    UNITS: ClassVar[dict[str, dict[str, float]]]
+
+    @field_validator("unit", check_fields=False)
+    @classmethod
+    def _unit(cls, unit: str, info: ValidationInfo) -> str:
+        kind = info.data.get(cls.KIND_KEY)
+        units = cls.UNITS.get(str(kind), {})
+        if kind is not None and unit not in units:
+            raise ValueError(f"not one of the {kind} {cls.CHANNEL}'s units: {choices(units)}")
+        return unit
+
+
+class InputSpec(_KindUnits):
     """`[input]`: the driver's command, in its own unit."""
+
+    CHANNEL = "input"
+    KIND_KEY = "kind"
+    UNITS = INPUT_UNITS
 
     kind: Literal["current", "voltage", "duty", "power"] = Field(
         description="current | voltage | duty (PWM duty of a supply voltage) | power."
@@ -125,21 +156,20 @@ class InputSpec(ChannelSpec):
     )
 
     @model_validator(mode="after")
-    def _unit(self) -> InputSpec:
-        units = INPUT_UNITS[self.kind]
-        if self.unit not in units:
-            raise ValueError(
-                f"unit {self.unit!r} is not one of the {self.kind} input's: {choices(units)}"
-            )
+    def _supply(self) -> InputSpec:
         if self.supply_v is not None and self.kind != "duty":
             raise ValueError(f"supply_v is for a duty input, not a {self.kind} one")
         return self
 
 
-class OutputSpec(ChannelSpec):
+class OutputSpec(_KindUnits):
     """`[output]`: the measured strain, position or position-sensor voltage, and how it
     becomes smactl's strain: `strain = sign * (scale * x + offset_m) / gauge_length_m` for a
     position or voltage `x` (in m or V), `strain = sign * x` for a strain."""
+
+    CHANNEL = "output"
+    KIND_KEY = "quantity"
+    UNITS = OUTPUT_UNITS
 
     quantity: Literal["strain", "position", "voltage"] = Field(
         description="strain | position | voltage (a position sensor's output)."
@@ -177,11 +207,6 @@ class OutputSpec(ChannelSpec):
 
     @model_validator(mode="after")
     def _conversion(self) -> OutputSpec:
-        units = OUTPUT_UNITS[self.quantity]
-        if self.unit not in units:
-            raise ValueError(
-                f"unit {self.unit!r} is not one of the {self.quantity} output's: {choices(units)}"
-            )
         if self.quantity == "strain":
             given = [k for k in ("scale", "gauge_length_m") if getattr(self, k) is not None] + (
                 ["offset_m"] if self.offset_m != 0.0 else []
@@ -190,7 +215,9 @@ class OutputSpec(ChannelSpec):
                 raise ValueError(f"{', '.join(given)}: only for a position or voltage output")
         else:
             if self.gauge_length_m is None:
-                raise ValueError(f"a {self.quantity} output needs gauge_length_m (the wire's m)")
+                raise ValueError(
+                    f"a {self.quantity} output needs gauge_length_m (the wire's length, m)"
+                )
             if self.quantity == "voltage" and self.scale is None:
                 raise ValueError("a voltage output needs scale (metres per volt)")
             if self.scale == 0.0:
@@ -244,7 +271,18 @@ MEASURED_FACTORS: dict[str, dict[str, float]] = {
 }
 
 
-class _RecordTable(_Table):
+class _Channels(_Table):
+    """The channel tables a mapping or a record may have (checked after the merge)."""
+
+    time: dict[str, Any] | None = None
+    input: dict[str, Any] | None = None
+    output: dict[str, Any] | None = None
+    current: dict[str, Any] | None = None
+    voltage: dict[str, Any] | None = None
+    temperature: dict[str, Any] | None = None
+
+
+class _RecordTable(_Channels):
     """`[[record]]`: one record to import (its channel tables are checked after the merge)."""
 
     name: String = Field(description="The record's name (file name of its log).")
@@ -260,15 +298,9 @@ class _RecordTable(_Table):
     group: String | None = Field(None, description="MAT: the struct (or HDF5 group) it is in.")
     delimiter: String | None = Field(None, min_length=1, max_length=1, description="CSV/TSV.")
     description: String | None = Field(None, max_length=1000, description="Free text.")
-    time: dict[str, Any] | None = None
-    input: dict[str, Any] | None = None
-    output: dict[str, Any] | None = None
-    current: dict[str, Any] | None = None
-    voltage: dict[str, Any] | None = None
-    temperature: dict[str, Any] | None = None
 
 
-class _MappingTable(_Table):
+class _MappingTable(_Channels):
     """The mapping file's top level."""
 
     period_s: Number = Field(0.03, gt=0.0, le=1.0, description="The control period, s.")
@@ -277,12 +309,6 @@ class _MappingTable(_Table):
     file: Path | None = Field(None, description="The recording every record reads by default.")
     format: Format | None = Field(None, description="Default format of the records' files.")
     delimiter: String | None = Field(None, min_length=1, max_length=1)
-    time: dict[str, Any] | None = None
-    input: dict[str, Any] | None = None
-    output: dict[str, Any] | None = None
-    current: dict[str, Any] | None = None
-    voltage: dict[str, Any] | None = None
-    temperature: dict[str, Any] | None = None
     record: list[Any] = Field(default_factory=list)
 
 
@@ -396,10 +422,16 @@ def _merged_channel(
         for p in from_validation(err, channel, model):
             sub = p.key.removeprefix(channel).lstrip(".")
             first = re.split(r"[.\[]", sub, maxsplit=1)[0] if sub else ""
-            if first and top is not None and first in top and not (own and first in own):
-                problems.append(p)
+            value = p.value if first else MISSING  # a check across keys: the table is named
+            if first:
+                from_top = top is not None and first in top and not (own and first in own)
             else:
-                problems.append(Problem(f"{prefix}.{p.key}", p.value, f"{p.reason} ({name!r})"))
+                from_top = not own
+            if from_top:
+                problems.append(Problem(p.key, value, p.reason))
+            else:
+                reason = f"{p.reason} (record {name!r})"
+                problems.append(Problem(f"{prefix}.{p.key}", value, reason))
         return None
 
 
@@ -459,11 +491,7 @@ def _record(
         delimiter=delimiter,
         description=rec.description,
         time=time,
-        input=specs["input"],
-        output=specs["output"],
-        current=specs["current"],
-        voltage=specs["voltage"],
-        temperature=specs["temperature"],
+        **{ch: specs[ch] for ch in CHANNELS if ch != "time"},
     )
 
 
@@ -513,7 +541,12 @@ def validate_mapping(data: Mapping[str, Any], path: Path, text: str = "") -> Map
     with every problem. Relative paths are relative to `path`'s folder."""
     base = path.resolve().parent
     problems: list[Problem] = []
-    top = _validate(_MappingTable, data, "", problems)
+    allowed = _MappingTable.model_fields
+    for key, value in data.items():  # reported here, so the rest is still checked
+        if key not in allowed:
+            problems.append(Problem(key, value, f"unknown key (allowed: {', '.join(allowed)})"))
+    known = {k: v for k, v in data.items() if k in allowed}
+    top = _validate(_MappingTable, known, "", problems)
     if top is None:
         raise ConfigError(problems, path)
     if not NAME_RE.match(top.actuator):
@@ -524,13 +557,16 @@ def validate_mapping(data: Mapping[str, Any], path: Path, text: str = "") -> Map
         problems.append(Problem("record", MISSING, "at least one [[record]] is required"))
     records = [r for i, raw in enumerate(top.record) if (r := _record(i, raw, top, base, problems))]
     seen: dict[str, int] = {}
-    for r in records:
-        if r.name in seen:
-            other = f"also the name of record[{seen[r.name]}]"
-            problems.append(Problem(f"record[{r.index}].name", r.name, other))
-        seen.setdefault(r.name, r.index)
+    for i, raw in enumerate(top.record):
+        name = raw.get("name") if isinstance(raw, Mapping) else None
+        if not isinstance(name, str):
+            continue
+        if name in seen:
+            other = f"also the name of record[{seen[name]}]"
+            problems.append(Problem(f"record[{i}].name", name, other))
+        seen.setdefault(name, i)
     if problems:
-        raise ConfigError(problems, path)
+        raise ConfigError(list({str(p): p for p in problems}.values()), path)
     out = _anchor(top.out, base) or base / "imported"
     return MappingPlan(path, text, top.period_s, top.actuator, out, tuple(records))
 

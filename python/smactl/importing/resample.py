@@ -8,8 +8,9 @@ invalid sample) and the longest interval between two samples that is not a gap.
   `[a, a + ts)` is that held signal's mean over the period, exactly. A period that touches an
   invalid sample or a gap, or is not wholly covered by the channel, is NaN: nothing is
   interpolated over.
-- `interpolate`: a measurement at an instant: linear between the two samples around it, NaN
-  when either is invalid or they are a gap apart, or outside the channel.
+- `interpolate`: a measurement at an instant: the sample itself exactly at one, else linear
+  between the two samples around it; NaN when either is invalid or they are a gap apart, or
+  outside the channel.
 """
 
 from __future__ import annotations
@@ -91,7 +92,6 @@ def interpolate(s: Series, times: np.ndarray) -> np.ndarray:
     if n == 0:
         return np.full(times.shape, np.nan)
     i = np.searchsorted(s.t, times, side="right") - 1
-    at_last = (i == n - 1) & (times == s.t[-1])
     inside = (i >= 0) & (i < n - 1)
     lo = np.clip(i, 0, max(n - 2, 0))
     hi = np.minimum(lo + 1, n - 1)
@@ -101,4 +101,7 @@ def interpolate(s: Series, times: np.ndarray) -> np.ndarray:
         w = np.where(span > 0, (times - s.t[lo]) / np.where(span > 0, span, 1.0), 0.0)
         value = s.v[lo] + w * (s.v[hi] - s.v[lo])
     out = np.where(ok, value, np.nan)
-    return np.asarray(np.where(at_last & np.isfinite(s.v[-1]), s.v[-1], out), dtype=np.float64)
+    # Exactly at a valid sample: that sample, whatever its neighbours.
+    at = np.clip(i, 0, n - 1)
+    exact = (i >= 0) & (times == s.t[at]) & np.isfinite(s.v[at])
+    return np.asarray(np.where(exact, s.v[at], out), dtype=np.float64)

@@ -124,6 +124,26 @@ SENSOR_FORCE = _schema(
     ["t", "drift_compensated"],
 )
 
+
+def extended_schema(
+    base: dict[str, Any],
+    title: str,
+    description: str,
+    properties: dict[str, Any],
+    required: list[str],
+) -> dict[str, Any]:
+    """`base` (a topic's schema) with more properties and required keys, under a new title: the
+    schema of a log that adds its own keys to a standard topic's messages (an imported
+    recording's `/sma/ID/state`), which stay valid under `base` too."""
+    return {
+        **base,
+        "title": title,
+        "description": description,
+        "properties": {**base["properties"], **properties},
+        "required": [*base["required"], *required],
+    }
+
+
 #: Topic patterns and their schemas, exactly the SPEC's table.
 TOPICS: list[tuple[re.Pattern[str], dict[str, Any]]] = [
     (re.compile(rf"^/sma/{_NAME}/state$"), ACTUATOR_STATE),

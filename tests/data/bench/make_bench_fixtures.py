@@ -28,6 +28,7 @@ conversion goes and the driver takes the duty.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +64,13 @@ RECORDS: dict[str, tuple[float, bool]] = {
 DUTY_MAX = 0.3
 
 
+#: The plant's own measurement noise and steps, all off.
+_NOISE = (
+    "strain_noise_rms strain_quantum current_noise_rms_a current_quantum_a voltage_noise_rms_v "
+    "voltage_quantum_v"
+).split()
+
+
 def plant_params() -> dict[str, float]:
     """The fixture wire: the default Flexinol scaled to 0.1 mm x 15 cm (same stresses), its
     own measurement noise off (the position sensor adds its own)."""
@@ -76,12 +84,7 @@ def plant_params() -> dict[str, float]:
         "h_ref_w_per_m2_k": base["h_ref_w_per_m2_k"]
         * (DIAMETER_M / base["diameter_m"]) ** (3 * base["h_exponent"] - 1),
         "max_current_a": 1.0,
-        "strain_noise_rms": 0.0,
-        "strain_quantum": 0.0,
-        "current_noise_rms_a": 0.0,
-        "current_quantum_a": 0.0,
-        "voltage_noise_rms_v": 0.0,
-        "voltage_quantum_v": 0.0,
+        **dict.fromkeys(_NOISE, 0.0),
     }
 
 
@@ -235,35 +238,39 @@ max_gap_s = 0.025         # 2.5 of its 10 ms intervals
 """
 
 
+def _records(lines: Callable[[str], str]) -> str:
+    """The `[[record]]` tables, each with the format's own `lines` for it."""
+    out = ""
+    for name, (_, held_out) in RECORDS.items():
+        out += f'\n[[record]]\nname = "{name}"\n' + ("held_out = true\n" if held_out else "")
+        out += lines(name)
+    return out
+
+
 def mapping_csv() -> str:
     """The mapping of the CSV files: two files per record (one per logger)."""
-    out = _mapping(
+    return _mapping(
         "CSV",
         "",
         'column = "t_s"\n',
         'column = "duty"',
         'column = "position_mm"\ntime = "t_ms"             # its own time column\ntime_unit = "ms"',
+    ) + _records(
+        lambda name: (
+            f'file = "csv/{name}_duty.csv"\n[record.output]\nfile = "csv/{name}_position.csv"\n'
+        )
     )
-    for name, (_, held_out) in RECORDS.items():
-        out += f'\n[[record]]\nname = "{name}"\nfile = "csv/{name}_duty.csv"\n'
-        out += "held_out = true\n" if held_out else ""
-        out += f'[record.output]\nfile = "csv/{name}_position.csv"\n'
-    return out
 
 
 def mapping_mat() -> str:
     """The mapping of the MAT file: one struct per record."""
-    out = _mapping(
+    return _mapping(
         "MAT",
         'file = "mat/bench.mat"\n',
         "",
         'column = "duty"\ntime = "t_duty"',
         'column = "pos_mm"\ntime = "t_pos"\ntime_unit = "ms"',
-    )
-    for name, (_, held_out) in RECORDS.items():
-        out += f'\n[[record]]\nname = "{name}"\ngroup = "{name}"\n'
-        out += "held_out = true\n" if held_out else ""
-    return out
+    ) + _records(lambda name: f'group = "{name}"\n')
 
 
 def main() -> None:

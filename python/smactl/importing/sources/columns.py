@@ -71,4 +71,5 @@ def paired(path: Path, time: Column, value: Column, time_name: str, name: str) -
         raise ImportDataError(
             f"{path}: {lost} value(s) of {name!r} have no time in {time_name!r} (empty or nan)"
         )
-    return Samples(time.values[keep], value.values[keep], f"{name!r} of {path}")
+    where = f"{name!r} (time {time_name!r}) of {path}"
+    return Samples(time.values[keep], value.values[keep], where)

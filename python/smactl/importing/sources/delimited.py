@@ -89,6 +89,7 @@ def read_delimited(
             desc=path.name,
             file=sys.stderr,
             disable=not progress,
+            delay=0.5,
             leave=False,
         )
         with bar:

@@ -102,7 +102,9 @@ def read_mcap(
     for k, r in requests.items():
         by_topic.setdefault(r.topic, []).append(k)
     first: dict[str, Any] = {}
-    bar = tqdm(total=total, unit="msg", desc=path.name, file=sys.stderr, disable=not progress)
+    bar = tqdm(
+        total=total, unit="msg", desc=path.name, file=sys.stderr, disable=not progress, delay=0.5
+    )
     with open(path, "rb") as f, bar:
         for _, channel, message in make_reader(f).iter_messages(topics=wanted):
             bar.update(1)
