@@ -141,3 +141,45 @@ def test_config_check_of_a_socket_dir_name_too_long_is_a_problem(tmp_path, model
         config_check(config)
     reasons = [p.reason for p in err.value.problems if p.key == "daemon.socket"]
     assert any("File name too long" in r for r in reasons), err.value.problems
+
+
+_IMPORT_MAPPING = """\
+[time]
+column = "t"
+[input]
+column = "u"
+kind = "duty"
+unit = "fraction"
+[output]
+column = "y"
+quantity = "strain"
+unit = "fraction"
+[[record]]
+name = "r1"
+file = "{file}"
+"""
+
+
+def test_import_of_a_file_under_an_unknown_users_home_is_a_problem(tmp_path):
+    """fuzz `importing` (seed 1): `file = "~nosuchuser/x"` ended `smactl import` in
+    `RuntimeError: Could not determine home directory.` from `Path.expanduser`."""
+    from smactl.importing import load_mapping
+
+    mapping = tmp_path / "map.toml"
+    mapping.write_text(_IMPORT_MAPPING.format(file="~nosuchuser/x"))
+    with pytest.raises(ConfigError) as err:
+        load_mapping(mapping)
+    [problem] = err.value.problems
+    assert problem.key == "record[0].file" and "no such user" in problem.reason
+
+
+def test_import_of_a_csv_that_is_not_utf8_is_an_import_error(tmp_path):
+    """fuzz `importing` (seed 1): a byte 0xed in the recording ended `smactl import` in
+    `UnicodeDecodeError` from the CSV reader."""
+    from smactl.importing import ImportDataError, import_mapping
+
+    (tmp_path / "rec.csv").write_bytes(b"t,u,y\n0,0,0\n0.001,\xed,0\n")
+    mapping = tmp_path / "map.toml"
+    mapping.write_text(_IMPORT_MAPPING.format(file="rec.csv"))
+    with pytest.raises(ImportDataError, match=r"rec\.csv: not UTF-8 text \(byte \d+"):
+        import_mapping(mapping, tmp_path / "out")

@@ -7,7 +7,8 @@
 - `config`: the TOML config loader and `smactl config check`;
 - `model`: the model file loader and the core's model JSON;
 - `trajectory`: the `traj file` reader, on arbitrary bytes and CSV-ish text;
-- `dbc`: CAN frame decoding (CRC, DBC) and the can backend on a virtual bus.
+- `dbc`: CAN frame decoding (CRC, DBC) and the can backend on a virtual bus;
+- `importing`: `smactl import`, a mapping file and the CSV it names.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ if str(TESTS) not in sys.path:
 from smactl_fuzz.harness import Target  # noqa: E402  (after the path is set)
 
 #: Every target, in the order `run.py --target all` runs them.
-NAMES = ("protocol", "config", "model", "trajectory", "dbc", "daemon")
+NAMES = ("protocol", "config", "model", "trajectory", "dbc", "importing", "daemon")
 
 
 def target(name: str) -> Target:

@@ -149,7 +149,7 @@ def _read_file(
     plan: RecordPlan, path: Path, specs: dict[str, ChannelSpec], progress: bool
 ) -> dict[str, Samples]:
     """The channels `specs` that live in `path`, each as samples in file units."""
-    if not path.is_file():
+    if not path.exists():
         what = ", ".join(f"{ch} ({_name_of(s)})" for ch, s in specs.items())
         raise ImportDataError(f"{path}: no such file (record {plan.name!r}: {what})")
     if plan.format == "mcap":
@@ -252,7 +252,10 @@ def build_record(
     raw: dict[str, Samples] = {}
     for path, specs in by_file.items():
         note(f"{plan.name}: reading {path.name} ({', '.join(specs)})")
-        raw.update(_read_file(plan, path, specs, progress))
+        try:
+            raw.update(_read_file(plan, path, specs, progress))
+        except OSError as e:  # unreadable: permissions, a folder, a vanished file
+            raise ImportDataError(f"{path}: cannot read: {e.strerror or e}") from e
     series = {ch: _series(plan, ch, channels[ch], raw[ch]) for ch in channels}
     series["input"] = _input_values(plan, series["input"], raw["input"].where)
     inp, out = series["input"], series["output"]

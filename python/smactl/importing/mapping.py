@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -43,6 +44,17 @@ from smactl.importing.units import (
     choices,
 )
 
+
+def _expanded(path: Path) -> Path:
+    """`path` with `~` or `~user` expanded (a problem of the key when there is no such user)."""
+    try:
+        return path.expanduser()
+    except RuntimeError as err:
+        raise ValueError(f"cannot expand {path.parts[0]!r}: no such user or home") from err
+
+
+#: A file or folder named in the mapping (relative ones are anchored at the mapping's folder).
+FilePath = Annotated[Path, AfterValidator(_expanded)]
 Number = Annotated[float, Strict()]
 Boolean = Annotated[bool, Strict()]
 String = Annotated[str, Strict()]
@@ -96,7 +108,7 @@ class ChannelSpec(_Table):
     field: String | None = Field(
         None, description="MCAP: the value's path in a JSON message (`a.b`, `a[0]`)."
     )
-    file: Path | None = Field(
+    file: FilePath | None = Field(
         None, description="Another file than the record's (a second logger), same format."
     )
     time: String | None = Field(
@@ -286,7 +298,9 @@ class _RecordTable(_Channels):
     """`[[record]]`: one record to import (its channel tables are checked after the merge)."""
 
     name: String = Field(description="The record's name (file name of its log).")
-    file: Path | None = Field(None, description="The recording (default: the mapping's `file`).")
+    file: FilePath | None = Field(
+        None, description="The recording (default: the mapping's `file`)."
+    )
     format: Format | None = Field(None, description="csv | tsv | mat | parquet | mcap.")
     held_out: Boolean = Field(False, description="Keep this record out of fitting.")
     window_s: list[Number] | None = Field(
@@ -305,8 +319,8 @@ class _MappingTable(_Channels):
 
     period_s: Number = Field(0.03, gt=0.0, le=1.0, description="The control period, s.")
     actuator: String = Field("wire", description="The actuator's name in the logs.")
-    out: Path | None = Field(None, description="Output folder (default: imported/).")
-    file: Path | None = Field(None, description="The recording every record reads by default.")
+    out: FilePath | None = Field(None, description="Output folder (default: imported/).")
+    file: FilePath | None = Field(None, description="The recording every record reads by default.")
     format: Format | None = Field(None, description="Default format of the records' files.")
     delimiter: String | None = Field(None, min_length=1, max_length=1)
     record: list[Any] = Field(default_factory=list)
@@ -385,7 +399,6 @@ def _format_of(path: Path) -> str | None:
 def _anchor(path: Path | None, base: Path) -> Path | None:
     if path is None:
         return None
-    path = path.expanduser()
     return path if path.is_absolute() else base / path
 
 

@@ -8,6 +8,7 @@ import csv
 import gzip
 import io
 import sys
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -59,7 +60,21 @@ def read_delimited(
     path: Path, names: Sequence[str], delimiter: str, progress: bool = False
 ) -> dict[str, Column]:
     """The columns `names` of a CSV/TSV file (ImportDataError naming the file and listing its
-    columns when one is not there)."""
+    columns when one is not there, or saying why the file is not readable text)."""
+    try:
+        return _read(path, names, delimiter, progress)
+    except UnicodeDecodeError as e:
+        raise ImportDataError(
+            f"{path}: not UTF-8 text (byte {e.start} of the text: {e.reason}); expected a CSV "
+            "file with a header row"
+        ) from None
+    except csv.Error as e:
+        raise ImportDataError(f"{path}: not a readable CSV file: {e}") from None
+    except (EOFError, zlib.error, gzip.BadGzipFile) as e:
+        raise ImportDataError(f"{path}: a damaged gzip file: {e}") from None
+
+
+def _read(path: Path, names: Sequence[str], delimiter: str, progress: bool) -> dict[str, Column]:
     size = path.stat().st_size
     with open(path, "rb") as raw:
         stream = gzip.GzipFile(fileobj=raw) if path.name.lower().endswith(".gz") else raw

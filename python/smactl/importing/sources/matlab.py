@@ -68,8 +68,10 @@ def _read_v5(path: Path, names: Sequence[str]) -> dict[str, Column]:
 
     try:
         contents = loadmat(path, simplify_cells=True)
-    except (MatReadError, ValueError, OSError) as e:
-        raise ImportDataError(f"{path}: not a readable MAT file: {e}") from e
+    except NotImplementedError as e:  # a version scipy does not read (v7.3 is found before)
+        raise ImportDataError(f"{path}: a MAT file scipy cannot read: {e}") from e
+    except (MatReadError, Exception) as e:  # scipy's many ways of failing on a damaged file
+        raise ImportDataError(f"{path}: not a readable MAT file: {type(e).__name__}: {e}") from e
     leaves = dict(_walk("", contents))
     out = {}
     for name in names:
@@ -88,6 +90,13 @@ def _read_v73(path: Path, names: Sequence[str]) -> dict[str, Column]:
             f"{path}: a MATLAB v7.3 (HDF5) file needs h5py: pip install 'smactl[{EXTRA}]' "
             "(or save it in MATLAB with -v7)"
         ) from None
+    try:
+        return _read_h5(h5py, path, names)
+    except OSError as e:
+        raise ImportDataError(f"{path}: not a readable MATLAB v7.3 (HDF5) file: {e}") from e
+
+
+def _read_h5(h5py: Any, path: Path, names: Sequence[str]) -> dict[str, Column]:
     out = {}
     with h5py.File(path, "r") as f:
         datasets: dict[str, Any] = {}

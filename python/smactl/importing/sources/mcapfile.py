@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from tqdm import tqdm
 
@@ -80,7 +82,7 @@ def read_mcap(
     """The samples of each requested channel (keyed as `requests`)."""
     try:
         topics = _topics(path)
-    except Exception as e:  # the mcap library's errors for a file that is not MCAP
+    except (McapError, OSError, ValueError, KeyError, EOFError, struct.error) as e:
         raise ImportDataError(f"{path}: not a readable MCAP file: {e}") from e
     held = [f"{t} ({enc}, {n} messages)" for t, (enc, n) in sorted(topics.items())]
     for req in requests.values():
@@ -105,20 +107,23 @@ def read_mcap(
     bar = tqdm(
         total=total, unit="msg", desc=path.name, file=sys.stderr, disable=not progress, delay=0.5
     )
-    with open(path, "rb") as f, bar:
-        for _, channel, message in make_reader(f).iter_messages(topics=wanted):
-            bar.update(1)
-            try:
-                msg = decode_message(message.data)
-            except ValueError:
-                msg = None
-            first.setdefault(channel.topic, msg)
-            for k in by_topic[channel.topic]:
-                vpath, tpath = paths[k]
-                stamp = message.log_time * 1e-9 if tpath is None else _number(_get(msg, tpath))
-                if math.isfinite(stamp):
-                    rows[k][0].append(stamp)
-                    rows[k][1].append(_number(_get(msg, vpath)))
+    try:
+        with open(path, "rb") as f, bar:
+            for _, channel, message in make_reader(f).iter_messages(topics=wanted):
+                bar.update(1)
+                try:
+                    msg = decode_message(message.data)
+                except ValueError:
+                    msg = None
+                first.setdefault(channel.topic, msg)
+                for k in by_topic[channel.topic]:
+                    vpath, tpath = paths[k]
+                    stamp = message.log_time * 1e-9 if tpath is None else _number(_get(msg, tpath))
+                    if math.isfinite(stamp):
+                        rows[k][0].append(stamp)
+                        rows[k][1].append(_number(_get(msg, vpath)))
+    except (McapError, OSError, ValueError, KeyError, EOFError, struct.error) as e:  # damage
+        raise ImportDataError(f"{path}: a damaged MCAP file: {type(e).__name__}: {e}") from e
     out = {}
     for k, req in requests.items():
         t = np.array(rows[k][0], dtype=np.float64)

@@ -40,7 +40,10 @@ def read_parquet(path: Path, names: Sequence[str]) -> tuple[dict[str, Column], s
     for name in names:
         if name not in schema.names:
             raise missing(path, "column", name, held, f"{len(held)} column(s)")
-    table = pq.read_table(path, columns=list(dict.fromkeys(names)))
+    try:
+        table = pq.read_table(path, columns=list(dict.fromkeys(names)))
+    except (OSError, pa.ArrowException) as e:
+        raise ImportDataError(f"{path}: a damaged Parquet file: {e}") from e
     out: dict[str, Column] = {}
     stamps: set[str] = set()
     for name in names:
