@@ -328,15 +328,37 @@ def test_a_mat_v5_file(tmp_path: Path):
 
 
 def _mat73(path: Path, group: str | None, data: dict[str, np.ndarray]) -> None:
-    """A MATLAB v7.3 file as MATLAB writes one: HDF5 after a 512-byte header, vectors 1xN."""
+    """A MATLAB v7.3 file as MATLAB writes one: HDF5 after a 512-byte header, every array
+    transposed (a column vector is 1xN in HDF5)."""
     h5py = pytest.importorskip("h5py")
     with h5py.File(path, "w", userblock_size=512) as f:
         where = f.create_group(group) if group else f
         for k, v in data.items():
-            where.create_dataset(k, data=v.reshape(1, -1))
+            where.create_dataset(k, data=(v.reshape(-1, 1) if v.ndim == 1 else v).T)
     raw = bytearray(path.read_bytes())
     raw[:128] = b"MATLAB 7.3 MAT-file, Platform: GLNXA64".ljust(116) + b"\x00" * 12
     path.write_bytes(bytes(raw))
+
+
+@pytest.mark.parametrize("version", ["v5", "v7.3"])
+def test_the_columns_of_a_mat_matrix_by_matlab_indexing(tmp_path: Path, version):
+    from scipy.io import savemat
+
+    want = _expected(tmp_path)
+    t, u, ty, y = _reference(tmp_path)
+    data = {"data": np.column_stack([t, np.zeros_like(t), u]), "ty": ty, "y": y}
+    if version == "v5":
+        savemat(tmp_path / "rec.mat", data)
+    else:
+        _mat73(tmp_path / "rec.mat", None, data)
+    text = _fmt_mapping(tmp_path, "rec.mat").read_text()
+    text = text.replace('column = "u"\ntime = "t"', 'column = "data(:,3)"\ntime = "data(:, 1)"')
+    _same(_import(_write(tmp_path / "map.toml", text), tmp_path / version), want)
+    text = text.replace("data(:,3)", "data(:,4)")
+    with pytest.raises(
+        ImportDataError, match=r"rec\.mat: data\(:,4\): column 4 of a float64 2000x3"
+    ):
+        import_mapping(_write(tmp_path / "map.toml", text), tmp_path / "bad")
 
 
 def test_a_mat_v73_file_through_h5py(tmp_path: Path):

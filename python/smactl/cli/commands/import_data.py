@@ -52,7 +52,7 @@ example mapping (bench.toml): a PWM driver logged at 1 kHz, a position sensor in
 
   [[record]]
   name = "steps"
-  file = "steps.mat"              # a MAT file: column is the variable (struct.field)
+  file = "steps.mat"              # a MAT file: column is the variable (struct.field, data(:,2))
   held_out = true                 # kept out of fitting
   window_s = [10.0, 70.0]         # only this span of the file (its own time axis, s)
 

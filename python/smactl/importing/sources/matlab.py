@@ -1,11 +1,12 @@
 """MATLAB `.mat` files: v5 (and v4/v6/v7) through `scipy.io.loadmat`, v7.3 (HDF5) through
 h5py, imported only then (the `mat73` extra). A variable is named by its path: `pos` at the top,
 `run1.pos` for field `pos` of struct `run1` (or HDF5 group `run1`); `group` is put in front of
-every name. A vector may be a row or a column; a matrix is refused (name one of its columns by
-storing it as a vector)."""
+every name. A vector may be a row or a column; of a matrix, name a column or a row as MATLAB
+indexes it (`data(:,2)`, 1-based)."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,8 @@ from smactl.importing.sources.columns import Column, missing
 
 #: What an HDF5 file begins with (after MATLAB's 512-byte header).
 _HDF5 = b"\x89HDF\r\n\x1a\n"
+#: A matrix's column or row as MATLAB indexes it: `data(:,2)`, `data(3,:)`.
+_INDEX = re.compile(r"^(?P<var>[^()]+)\(\s*(?P<rows>:|\d+)\s*,\s*(?P<cols>:|\d+)\s*\)$")
 #: The extra that brings h5py.
 EXTRA = "mat73"
 
@@ -57,12 +60,13 @@ def _vector(path: Path, name: str, value: Any, shape_text: str) -> Column:
         ) from None
     if a.ndim > 1 and sum(d > 1 for d in a.shape) > 1:
         raise ImportDataError(
-            f"{path}: variable {name!r} is a {shape_text} matrix, expected a vector (one column)"
+            f"{path}: variable {name!r} is a {shape_text} matrix, expected a vector (name a "
+            f"column: {name}(:,1))"
         )
     return Column.full(a.astype(np.float64).ravel())
 
 
-def _read_v5(path: Path, names: Sequence[str]) -> dict[str, Column]:
+def _read_v5(path: Path, names: Sequence[str]) -> dict[str, tuple[Any, str]]:
     from scipy.io import loadmat
     from scipy.io.matlab import MatReadError
 
@@ -78,11 +82,11 @@ def _read_v5(path: Path, names: Sequence[str]) -> dict[str, Column]:
         if name not in leaves:
             held = [f"{k} ({_describe(v)})" for k, v in leaves.items()]
             raise missing(path, "variable", name, held, f"{len(held)} variable(s)")
-        out[name] = _vector(path, name, leaves[name], _describe(leaves[name]))
+        out[name] = (leaves[name], _describe(leaves[name]))
     return out
 
 
-def _read_v73(path: Path, names: Sequence[str]) -> dict[str, Column]:
+def _read_v73(path: Path, names: Sequence[str]) -> dict[str, tuple[Any, str]]:
     try:
         import h5py
     except ImportError:
@@ -96,7 +100,7 @@ def _read_v73(path: Path, names: Sequence[str]) -> dict[str, Column]:
         raise ImportDataError(f"{path}: not a readable MATLAB v7.3 (HDF5) file: {e}") from e
 
 
-def _read_h5(h5py: Any, path: Path, names: Sequence[str]) -> dict[str, Column]:
+def _read_h5(h5py: Any, path: Path, names: Sequence[str]) -> dict[str, tuple[Any, str]]:
     out = {}
     with h5py.File(path, "r") as f:
         datasets: dict[str, Any] = {}
@@ -110,19 +114,49 @@ def _read_h5(h5py: Any, path: Path, names: Sequence[str]) -> dict[str, Column]:
             ds = datasets.get(name)
             if ds is None:
                 held = [
-                    f"{k} ({ds_.dtype.name} {'x'.join(map(str, ds_.shape))})"
-                    for k, ds_ in datasets.items()
+                    f"{k} ({d.dtype.name} {'x'.join(map(str, d.shape[::-1]))})"
+                    for k, d in datasets.items()
                 ]
                 raise missing(path, "variable", name, held, f"{len(held)} variable(s)")
-            shape = f"{ds.dtype.name} {'x'.join(map(str, ds.shape))}"
-            out[name] = _vector(path, name, ds[()], shape)
+            # HDF5 holds MATLAB's arrays transposed: back to MATLAB's rows and columns.
+            value = np.asarray(ds[()]).T
+            out[name] = (value, f"{ds.dtype.name} {'x'.join(map(str, value.shape))}")
     return out
+
+
+def _select(path: Path, name: str, value: Any, shape: str, index: tuple[str, str]) -> Any:
+    """`value(rows, cols)` as MATLAB indexes it (1-based, `:` for all), one of them `:`."""
+    a = np.asarray(value)
+    if a.ndim != 2:
+        raise ImportDataError(f"{path}: variable {name!r} is {shape}, not a matrix to index")
+    rows, cols = index
+    if (rows == ":") == (cols == ":"):
+        raise ImportDataError(
+            f"{path}: {name}({rows},{cols}): name one column (v(:,j)) or one row (v(i,:))"
+        )
+    axis, j = (1, int(cols)) if rows == ":" else (0, int(rows))
+    if not 1 <= j <= a.shape[axis]:
+        what = "column" if axis == 1 else "row"
+        raise ImportDataError(
+            f"{path}: {name}({rows},{cols}): {what} {j} of a {shape} matrix (1 .. {a.shape[axis]})"
+        )
+    return a[:, j - 1] if axis == 1 else a[j - 1, :]
 
 
 def read_mat(path: Path, names: Sequence[str], group: str | None = None) -> dict[str, Column]:
     """The variables `names` (inside struct `group` if given) of a MAT file, keyed by the
-    names asked for."""
-    full = {n: f"{group}.{n}" if group else n for n in names}
+    names asked for; `data(:,2)` is the second column of matrix `data` (MATLAB's indexing)."""
+    parsed = {}
+    for n in names:
+        m = _INDEX.match(n)
+        var, index = (m["var"], (m["rows"], m["cols"])) if m else (n, None)
+        parsed[n] = (f"{group}.{var}" if group else var, index)
     reader = _read_v73 if _is_v73(path) else _read_v5
-    got = reader(path, list(dict.fromkeys(full.values())))
-    return {n: got[full[n]] for n in names}
+    got = reader(path, list(dict.fromkeys(v for v, _ in parsed.values())))
+    out = {}
+    for n, (var, index) in parsed.items():
+        value, shape = got[var]
+        if index is not None:
+            value = _select(path, var, value, shape, index)
+        out[n] = _vector(path, n, value, shape)
+    return out
