@@ -383,6 +383,13 @@ def test_a_parquet_file_with_nulls_for_the_slower_channel(tmp_path: Path):
     table = pa.table({"t": t, "u": u, "ty": pa.array(tycol), "y": pa.array(ycol)})
     pq.write_table(table, tmp_path / "rec.parquet")
     _same(_import(_fmt_mapping(tmp_path, "rec.parquet"), tmp_path / "pq"), want)
+    text = _fmt_mapping(tmp_path, "rec.parquet").read_text().replace('"y"', '"pos"')
+    with pytest.raises(
+        ImportDataError,
+        match=r"rec\.parquet: no column 'pos'; the file holds 4 column\(s\): t \(double\), "
+        r"u \(double\), ty \(double\), y \(double\)",
+    ):
+        import_mapping(_write(tmp_path / "map.toml", text), tmp_path / "bad")
 
 
 def _foreign_mcap(path: Path) -> None:
