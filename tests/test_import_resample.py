@@ -1,6 +1,6 @@
 """`smactl.importing.resample`: the input averaged over each period it was applied and the output
 interpolated at the period's time, held against a direct computation; gaps and NaNs marked,
-never interpolated over."""
+never interpolated over; and a position made a strain (`strain_map`) against its formula."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from smactl.importing import strain_map
 from smactl.importing.resample import Series, interpolate, period_average
 
 
@@ -109,3 +110,34 @@ def test_a_gap_in_the_output_is_marked_not_bridged():
     assert np.all(np.isnan(got[in_gap]))
     assert np.all(np.isfinite(got[~in_gap]))
     assert np.max(np.abs(got[~in_gap] - np.sin(times[~in_gap]))) < 2e-5
+
+
+@given(
+    st.sampled_from(["m", "mm", "um"]),
+    st.floats(0.1, 10.0),
+    st.floats(-0.05, 0.05),
+    st.sampled_from([1, -1]),
+    st.floats(0.01, 2.0),
+    st.lists(st.floats(-100.0, 100.0), min_size=1, max_size=20),
+)
+def test_position_to_strain_is_sign_scale_offset_over_the_gauge_length(
+    unit, scale, offset, sign, length, xs
+):
+    from smactl.importing.mapping import OutputSpec
+    from smactl.importing.units import OUTPUT_UNITS
+
+    spec = OutputSpec.model_validate(
+        {
+            "column": "x",
+            "quantity": "position",
+            "unit": unit,
+            "scale": scale,
+            "offset_m": offset,
+            "sign": sign,
+            "gauge_length_m": length,
+        }
+    )
+    a, b = strain_map(spec)
+    x = np.array(xs)
+    direct = sign * (scale * x * OUTPUT_UNITS["position"][unit] + offset) / length
+    assert np.allclose(a * x + b, direct, rtol=1e-12, atol=1e-15)
