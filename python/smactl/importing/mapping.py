@@ -436,9 +436,11 @@ def _merged_channel(
             sub = p.key.removeprefix(channel).lstrip(".")
             first = re.split(r"[.\[]", sub, maxsplit=1)[0] if sub else ""
             value = p.value if first else MISSING  # a check across keys: the table is named
-            if first:
-                from_top = top is not None and first in top and not (own and first in own)
-            else:
+            if first and own and first in own:
+                from_top = False
+            elif first and top is not None and first in top:
+                from_top = True
+            else:  # a missing key or a check across keys: the record's if it overrides any
                 from_top = not own
             if from_top:
                 problems.append(Problem(p.key, value, p.reason))
