@@ -231,7 +231,15 @@ def test_regenerating_the_fixtures_gives_the_same_bytes(tmp_path: Path):
     made = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
     assert len(made) == 13
     for rel in made:
-        assert (tmp_path / rel).read_bytes() == (BENCH / rel).read_bytes(), rel
+        if rel.suffix == ".mat":  # compressed by zlib, whose bytes may differ between versions
+            from scipy.io import loadmat
+
+            a, b = (loadmat(d / rel, simplify_cells=True) for d in (tmp_path, BENCH))
+            for name in fixtures.RECORDS:
+                for key, value in a[name].items():
+                    assert np.array_equal(value, b[name][key], equal_nan=True), (name, key)
+        else:
+            assert (tmp_path / rel).read_bytes() == (BENCH / rel).read_bytes(), rel
     committed = sum(
         p.stat().st_size for p in BENCH.rglob("*") if p.is_file() and p.suffix != ".pyc"
     )
