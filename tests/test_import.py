@@ -416,7 +416,9 @@ def _foreign_mcap(path: Path) -> None:
         for ti, yi in zip(ty, y, strict=True):
             ns = base + round(ti * 1e9)
             value = None if math.isnan(yi) else yi
-            msg = {"stamp": ti, "values": [0.0, value]}
+            sec = int(ti // 1)
+            ros = {"sec": sec, "nanosec": round((ti - sec) * 1e9)}
+            msg = {"stamp": ti, "header": {"stamp": ros}, "values": [0.0, value]}
             w.add_message(pos, ns, json.dumps(msg).encode(), ns)
         w.finish()
 
@@ -430,6 +432,11 @@ def test_a_foreign_mcap_by_topic_and_field(tmp_path: Path):
         "[output]\n", '[output]\ntopic = "/sensor/pos"\nfield = "values[1]"\ntime = "stamp"\n'
     )
     _same(_import(_write(tmp_path / "map.toml", text), tmp_path / "mcap"), want)
+    # A ROS time stamp {sec, nanosec} is read as seconds, whatever [time] unit says.
+    text = text.replace('time = "stamp"', 'time = "header.stamp"').replace(
+        'unit = "s"', 'unit = "ms"'
+    )
+    _same(_import(_write(tmp_path / "map.toml", text), tmp_path / "ros"), want)
 
 
 def test_a_missing_optional_reader_names_its_extra(tmp_path: Path, monkeypatch):
@@ -677,7 +684,7 @@ def test_file_errors_name_the_variable_and_list_the_contents(tmp_path: Path):
         import_mapping(_write(tmp_path / "map.toml", text), tmp_path / "o")
     text = text.replace('topic = "/cam"\nfield = "x"', 'topic = "/sensor/pos"\nfield = "value"')
     with pytest.raises(
-        ImportDataError, match=r"no number at 'value'; its messages hold: stamp, values"
+        ImportDataError, match=r"no number at 'value'; its messages hold: header, stamp, values"
     ):
         import_mapping(_write(tmp_path / "map.toml", text), tmp_path / "o")
 
@@ -709,6 +716,20 @@ def test_bad_values_in_a_file(tmp_path: Path):
         ImportDataError, match=r"1 column\(s\) \(delimiter ',': is it ';'\? set delimiter\)"
     ):
         import_mapping(mapping, tmp_path / "o")
+
+
+def test_a_units_row_under_the_header_is_skipped_when_asked(tmp_path: Path):
+    path, _ = _simple(tmp_path, n=100)
+    lines = path.read_text().splitlines()
+    _write(path, "\n".join([lines[0], "s,1,1", *lines[1:]]) + "\n")
+    mapping = _write(tmp_path / "map.toml", MAPPING.format(file=path.name))
+    with pytest.raises(ImportDataError, match=r"row 2, column 't': 's' is not a number \(a units"):
+        import_mapping(mapping, tmp_path / "a")
+    text = mapping.read_text().replace(
+        '[[record]]\nname = "r"', '[[record]]\nname = "r"\nskip_rows = 1'
+    )
+    msgs = _import(_write(mapping, text), tmp_path / "b")
+    assert _column(msgs, "strain").size == 3
 
 
 def test_existing_logs_are_kept_unless_forced(tmp_path: Path, capsys):

@@ -161,7 +161,7 @@ def _read_file(
     stamps: set[str] = set()
     cols: dict[str, Column]
     if plan.format in ("csv", "tsv"):
-        cols = read_delimited(path, names, plan.delimiter, progress)
+        cols = read_delimited(path, names, plan.delimiter, progress, plan.skip_rows)
     elif plan.format == "mat":
         cols = read_mat(path, names, plan.group)
     else:

@@ -57,6 +57,7 @@ def _expanded(path: Path) -> Path:
 FilePath = Annotated[Path, AfterValidator(_expanded)]
 Number = Annotated[float, Strict()]
 Boolean = Annotated[bool, Strict()]
+Integer = Annotated[int, Strict()]
 String = Annotated[str, Strict()]
 
 #: Record and actuator names: they become file names and topic segments (`/sma/NAME/state`).
@@ -311,6 +312,9 @@ class _RecordTable(_Channels):
     )
     group: String | None = Field(None, description="MAT: the struct (or HDF5 group) it is in.")
     delimiter: String | None = Field(None, min_length=1, max_length=1, description="CSV/TSV.")
+    skip_rows: Integer | None = Field(
+        None, ge=0, le=1000, description="CSV/TSV: rows after the header to skip (a units row)."
+    )
     description: String | None = Field(None, max_length=1000, description="Free text.")
 
 
@@ -323,6 +327,7 @@ class _MappingTable(_Channels):
     file: FilePath | None = Field(None, description="The recording every record reads by default.")
     format: Format | None = Field(None, description="Default format of the records' files.")
     delimiter: String | None = Field(None, min_length=1, max_length=1)
+    skip_rows: Integer | None = Field(None, ge=0, le=1000)
     record: list[Any] = Field(default_factory=list)
 
 
@@ -338,6 +343,7 @@ class RecordPlan:
     window_s: tuple[float, float] | None
     group: str | None
     delimiter: str
+    skip_rows: int
     description: str | None
     time: TimeSpec
     input: InputSpec
@@ -504,6 +510,7 @@ def _record(
         window_s=(rec.window_s[0], rec.window_s[1]) if rec.window_s else None,
         group=rec.group,
         delimiter=delimiter,
+        skip_rows=rec.skip_rows if rec.skip_rows is not None else (top.skip_rows or 0),
         description=rec.description,
         time=time,
         **{ch: specs[ch] for ch in CHANNELS if ch != "time"},
@@ -518,8 +525,11 @@ def _placement_problems(
     out: list[Problem] = []
     if rec.group is not None and fmt != "mat":
         out.append(Problem(f"{prefix}.group", rec.group, f"only for MAT files, not {fmt}"))
-    if rec.delimiter is not None and fmt not in ("csv", "tsv"):
-        out.append(Problem(f"{prefix}.delimiter", rec.delimiter, f"only for CSV/TSV, not {fmt}"))
+    for key in ("delimiter", "skip_rows"):
+        if getattr(rec, key) is not None and fmt not in ("csv", "tsv"):
+            out.append(
+                Problem(f"{prefix}.{key}", getattr(rec, key), f"only for CSV/TSV, not {fmt}")
+            )
     if fmt == "mcap" and time.column is not None:
         out.append(
             Problem(

@@ -49,20 +49,22 @@ def _numbers(path: Path, name: str, cells: list[str], first_row: int) -> Column:
             try:
                 float(cell) if cell else None
             except ValueError:
+                hint = " (a units row? skip it with skip_rows = 1)" if i == 0 else ""
                 raise ImportDataError(
-                    f"{path}: row {first_row + i}, column {name!r}: {cell!r} is not a number"
+                    f"{path}: row {first_row + i}, column {name!r}: {cell!r} is not a number" + hint
                 ) from None
         raise
     return Column(values, present)
 
 
 def read_delimited(
-    path: Path, names: Sequence[str], delimiter: str, progress: bool = False
+    path: Path, names: Sequence[str], delimiter: str, progress: bool = False, skip_rows: int = 0
 ) -> dict[str, Column]:
-    """The columns `names` of a CSV/TSV file (ImportDataError naming the file and listing its
-    columns when one is not there, or saying why the file is not readable text)."""
+    """The columns `names` of a CSV/TSV file, `skip_rows` rows after the header skipped (a units
+    row); ImportDataError naming the file and listing its columns when one is not there, or
+    saying why the file is not readable text."""
     try:
-        return _read(path, names, delimiter, progress)
+        return _read(path, names, delimiter, progress, skip_rows)
     except UnicodeDecodeError as e:
         raise ImportDataError(
             f"{path}: not UTF-8 text (byte {e.start} of the text: {e.reason}); expected a CSV "
@@ -74,7 +76,9 @@ def read_delimited(
         raise ImportDataError(f"{path}: a damaged gzip file: {e}") from None
 
 
-def _read(path: Path, names: Sequence[str], delimiter: str, progress: bool) -> dict[str, Column]:
+def _read(
+    path: Path, names: Sequence[str], delimiter: str, progress: bool, skip_rows: int
+) -> dict[str, Column]:
     size = path.stat().st_size
     with open(path, "rb") as raw:
         stream = gzip.GzipFile(fileobj=raw) if path.name.lower().endswith(".gz") else raw
@@ -96,7 +100,9 @@ def _read(path: Path, names: Sequence[str], delimiter: str, progress: bool) -> d
                 raise missing(path, "column", name, header, _columns(header, delimiter))
             index[name] = header.index(name)
         cells: dict[str, list[str]] = {n: [] for n in names}
-        first = row_no + 1
+        for _ in range(skip_rows):
+            next(lines, None)
+        first = row_no + 1 + skip_rows
         bar = tqdm(
             total=size,
             unit="B",

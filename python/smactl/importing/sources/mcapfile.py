@@ -1,7 +1,8 @@
 """MCAP files of other tools (json-encoded messages): a channel is a topic and the path of a
 number in its messages (`pose.position.x`, `data[0]`); its times are the messages' log times
-(ns, read as seconds) or a field of the same message. A message without the field, or with
-null there, is an invalid sample."""
+(ns, read as seconds) or a field of the same message (a number in `[time]`'s unit, or a ROS
+stamp `{sec, nanosec}` read as seconds). A message without the field, or with null there, is
+an invalid sample."""
 
 from __future__ import annotations
 
@@ -58,6 +59,20 @@ def _number(v: Any) -> float:
     return float(v)
 
 
+#: The (seconds, nanoseconds) keys of a ROS time stamp (ROS 2, then ROS 1).
+_STAMP_KEYS = (("sec", "nanosec"), ("secs", "nsecs"))
+
+
+def _stamp(v: Any) -> float:
+    """A time field: a number, or a ROS stamp `{sec, nanosec}` (`{secs, nsecs}`) as seconds."""
+    if isinstance(v, dict):
+        for s_key, ns_key in _STAMP_KEYS:
+            if s_key in v and ns_key in v:
+                return _number(v[s_key]) + _number(v[ns_key]) * 1e-9
+        return math.nan
+    return _number(v)
+
+
 def _topics(path: Path) -> dict[str, tuple[str, int]]:
     """topic -> (message encoding, message count), from the summary (or a scan)."""
     with open(path, "rb") as f:
@@ -104,6 +119,7 @@ def read_mcap(
     for k, r in requests.items():
         by_topic.setdefault(r.topic, []).append(k)
     first: dict[str, Any] = {}
+    ros_stamps: set[str] = set()  # the channels whose time field is a ROS stamp (seconds)
     bar = tqdm(
         total=total, unit="msg", desc=path.name, file=sys.stderr, disable=not progress, delay=0.5
     )
@@ -118,7 +134,13 @@ def read_mcap(
                 first.setdefault(channel.topic, msg)
                 for k in by_topic[channel.topic]:
                     vpath, tpath = paths[k]
-                    stamp = message.log_time * 1e-9 if tpath is None else _number(_get(msg, tpath))
+                    if tpath is None:
+                        stamp = message.log_time * 1e-9
+                    else:
+                        field = _get(msg, tpath)
+                        stamp = _stamp(field)
+                        if isinstance(field, dict):
+                            ros_stamps.add(k)
                     if math.isfinite(stamp):
                         rows[k][0].append(stamp)
                         rows[k][1].append(_number(_get(msg, vpath)))
@@ -136,5 +158,5 @@ def read_mcap(
                 + f"; its messages hold: {listing(keys)}"
             )
         where = f"{req.field!r} of {req.topic} in {path}"
-        out[k] = Samples(t, v, where, seconds=req.time is None)
+        out[k] = Samples(t, v, where, seconds=req.time is None or k in ros_stamps)
     return out
