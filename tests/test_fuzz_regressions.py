@@ -143,21 +143,13 @@ def test_config_check_of_a_socket_dir_name_too_long_is_a_problem(tmp_path, model
     assert any("File name too long" in r for r in reasons), err.value.problems
 
 
-_IMPORT_MAPPING = """\
-[time]
-column = "t"
-[input]
-column = "u"
-kind = "duty"
-unit = "fraction"
-[output]
-column = "y"
-quantity = "strain"
-unit = "fraction"
-[[record]]
-name = "r1"
-file = "{file}"
-"""
+def _bench_mapping(tmp_path: Path, file: str) -> Path:
+    """The bench fixtures' CSV mapping, its first record reading `file`, in `tmp_path`."""
+    bench = Path(__file__).resolve().parent / "data" / "bench" / "bench_csv.toml"
+    text = bench.read_text().replace('file = "csv/major_loop_duty.csv"', f'file = "{file}"')
+    path = tmp_path / "map.toml"
+    path.write_text(text)
+    return path
 
 
 def test_import_of_a_file_under_an_unknown_users_home_is_a_problem(tmp_path):
@@ -165,10 +157,8 @@ def test_import_of_a_file_under_an_unknown_users_home_is_a_problem(tmp_path):
     `RuntimeError: Could not determine home directory.` from `Path.expanduser`."""
     from smactl.importing import load_mapping
 
-    mapping = tmp_path / "map.toml"
-    mapping.write_text(_IMPORT_MAPPING.format(file="~nosuchuser/x"))
     with pytest.raises(ConfigError) as err:
-        load_mapping(mapping)
+        load_mapping(_bench_mapping(tmp_path, "~nosuchuser/x"))
     [problem] = err.value.problems
     assert problem.key == "record[0].file" and "no such user" in problem.reason
 
@@ -178,8 +168,6 @@ def test_import_of_a_csv_that_is_not_utf8_is_an_import_error(tmp_path):
     `UnicodeDecodeError` from the CSV reader."""
     from smactl.importing import ImportDataError, import_mapping
 
-    (tmp_path / "rec.csv").write_bytes(b"t,u,y\n0,0,0\n0.001,\xed,0\n")
-    mapping = tmp_path / "map.toml"
-    mapping.write_text(_IMPORT_MAPPING.format(file="rec.csv"))
+    (tmp_path / "rec.csv").write_bytes(b"t_s,duty\n0,0\n0.001,\xed\n")
     with pytest.raises(ImportDataError, match=r"rec\.csv: not UTF-8 text \(byte \d+"):
-        import_mapping(mapping, tmp_path / "out")
+        import_mapping(_bench_mapping(tmp_path, "rec.csv"), tmp_path / "out")

@@ -19,7 +19,6 @@ import random
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from tempfile import TemporaryDirectory
 from typing import Any
@@ -45,26 +44,16 @@ def _csv_bytes() -> bytes:
     return ("\n".join(rows) + "\n").encode()
 
 
-@dataclass(frozen=True)
-class Setup:
-    """The folder of the mapping and its recordings."""
-
-    folder: Path
-    csv: bytes
-
-
 @contextmanager
-def setup() -> Iterator[Setup]:
-    """A temporary folder with a valid CSV and a MAT file."""
+def setup() -> Iterator[Path]:
+    """A temporary folder with a valid CSV (`rec.csv`) and a MAT file (`rec.mat`)."""
     from scipy.io import savemat
 
+    t = np.arange(300) * 1e-3
     with TemporaryDirectory(prefix="smactl-fuzz-imp-") as tmp:
-        d = Path(tmp)
-        csv = _csv_bytes()
-        (d / "rec.csv").write_bytes(csv)
-        t = np.arange(300) * 1e-3
-        savemat(d / "rec.mat", {"run": {"t": t, "u": np.full(300, 0.1), "y": np.sin(t)}})
-        yield Setup(d, csv)
+        (Path(tmp) / "rec.csv").write_bytes(_csv_bytes())
+        savemat(Path(tmp) / "rec.mat", {"run": {"t": t, "u": np.full(300, 0.1), "y": np.sin(t)}})
+        yield Path(tmp)
 
 
 _PLAUSIBLE: dict[str, st.SearchStrategy[Any]] = {
@@ -138,14 +127,14 @@ def _variant(pair: tuple[bytes, bytes], rng: random.Random) -> tuple[bytes, byte
     return (damage(out, rng) if roll < 0.5 else out), csv
 
 
-def make_check(s: Setup) -> Any:
+def make_check(folder: Path) -> Any:
     """The check of one (mapping, CSV) pair (see the module doc)."""
-    path = s.folder / "map.toml"
+    path = folder / "map.toml"
 
     def check(pair: tuple[bytes, bytes]) -> str:
         mapping, csv = pair
         path.write_bytes(mapping)
-        (s.folder / "rec.csv").write_bytes(csv)
+        (folder / "rec.csv").write_bytes(csv)
         try:
             plan = load_mapping(path)
         except ConfigError as err:
@@ -158,7 +147,7 @@ def make_check(s: Setup) -> Any:
                 canary_free(str(err), (CANARY,), "refusal of a non-TOML mapping")
             return "mapping refused"
         try:
-            results = import_plan(plan, s.folder / "out", force=True)
+            results = import_plan(plan, folder / "out", force=True)
         except ImportDataError as err:
             expect(bool(str(err)), "ImportDataError without a message")
             return "recording refused"
@@ -170,15 +159,12 @@ def make_check(s: Setup) -> Any:
     return check
 
 
+def _inputs(folder: Path) -> st.SearchStrategy[list[Any]]:
+    """Batches of (mapping, CSV) pairs: a drawn mapping and the valid CSV, then variants."""
+    del folder  # the check writes both files there
+    return batches(documents().map(lambda d: (toml_text(d).encode(), _csv_bytes())), _variant)
+
+
 def target() -> Target:
     """The `importing` target."""
-    return Target(
-        name="importing",
-        doc=__doc__ or "",
-        strategy=lambda s: batches(
-            documents().map(lambda d: (toml_text(d).encode(), s.csv)), _variant
-        ),
-        make_check=make_check,
-        setup=setup,
-        slow_s=5.0,
-    )
+    return Target("importing", __doc__ or "", _inputs, make_check, setup, slow_s=5.0)
