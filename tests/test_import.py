@@ -732,6 +732,17 @@ def test_a_units_row_under_the_header_is_skipped_when_asked(tmp_path: Path):
     assert _column(msgs, "strain").size == 3
 
 
+def test_a_time_column_in_ms_read_as_seconds_is_refused_not_imported(tmp_path: Path):
+    t_ms = np.arange(0, 3000, 10.0)
+    _csv(tmp_path / "rec.csv", ["t", "i", "y"], t_ms, np.full(t_ms.size, 100.0), t_ms * 1e-6)
+    mapping = _conversion_mapping(tmp_path, 'quantity = "strain"\nunit = "fraction"')
+    _write(mapping, mapping.read_text().replace('unit = "ms"', 'unit = "s"', 1))
+    with pytest.raises(
+        ImportDataError, match=r"99667 periods of 0\.03 s from 300 output samples.*time units"
+    ):
+        import_mapping(mapping, tmp_path / "o")
+
+
 def test_existing_logs_are_kept_unless_forced(tmp_path: Path, capsys):
     path, _ = _simple(tmp_path)
     mapping = str(_write(tmp_path / "map.toml", MAPPING.format(file=path.name)))

@@ -49,6 +49,10 @@ from smactl.importing.units import INPUT_SI_UNIT, INPUT_UNITS
 
 #: Fewest periods a record may have.
 MIN_PERIODS = 2
+#: Most periods a record may have (about 17 days at 30 ms), and most per output sample: more
+#: is a time unit read wrongly (milliseconds as seconds), not a recording.
+MAX_PERIODS = 50_000_000
+PERIODS_PER_OUTPUT_SAMPLE = 20
 
 
 @dataclass(frozen=True)
@@ -274,6 +278,12 @@ def build_record(
             f"{MIN_PERIODS} periods of {ts} s ({_span('input', inp, inp.end)}, "
             f"{_span('output', out, float(out.t[-1]))}{window}): check time units and "
             "clock_offset_s"
+        )
+    if n > MAX_PERIODS or n > PERIODS_PER_OUTPUT_SAMPLE * out.t.size:
+        raise ImportDataError(
+            f"record {plan.name!r}: {n} periods of {ts} s from {out.t.size} output samples "
+            f"({_span('output', out, float(out.t[-1]))}): are the time units right? (time "
+            f"unit {plan.output.time_unit or plan.time.unit!r})"
         )
     tk = start + ts * np.arange(n)
     a, b = strain_map(plan.output)
