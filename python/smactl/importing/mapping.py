@@ -308,7 +308,7 @@ class _RecordTable(_Channels):
         None,
         min_length=2,
         max_length=2,
-        description="[start, end]: only this span of the file, in seconds on its own time axis.",
+        description="[start, end]: only this span, in seconds on the record's clock.",
     )
     group: String | None = Field(None, description="MAT: the struct (or HDF5 group) it is in.")
     delimiter: String | None = Field(None, min_length=1, max_length=1, description="CSV/TSV.")
