@@ -169,5 +169,5 @@ def test_import_of_a_csv_that_is_not_utf8_is_an_import_error(tmp_path):
     from smactl.importing import ImportDataError, import_mapping
 
     (tmp_path / "rec.csv").write_bytes(b"t_s,duty\n0,0\n0.001,\xed\n")
-    with pytest.raises(ImportDataError, match=r"rec\.csv: not UTF-8 text \(byte \d+"):
+    with pytest.raises(ImportDataError, match=r"rec\.csv: not utf-8 text \(byte \d+"):
         import_mapping(_bench_mapping(tmp_path, "rec.csv"), tmp_path / "out")

@@ -743,6 +743,20 @@ def test_a_time_column_in_ms_read_as_seconds_is_refused_not_imported(tmp_path: P
         import_mapping(mapping, tmp_path / "o")
 
 
+def test_a_latin_1_csv_needs_its_encoding_named(tmp_path: Path):
+    path, _ = _simple(tmp_path, n=100)
+    text = path.read_text().replace("t,u,y", "t,u,y,T_\u00b0C", 1)
+    path.write_bytes(text.encode("latin-1"))
+    mapping = _write(tmp_path / "map.toml", MAPPING.format(file=path.name))
+    with pytest.raises(ImportDataError, match=r"not utf-8 text .*set encoding, e\.g\. 'latin-1'"):
+        import_mapping(mapping, tmp_path / "a")
+    _write(mapping, 'encoding = "latin-1"\n' + mapping.read_text())
+    assert _column(_import(mapping, tmp_path / "b"), "strain").size == 3
+    _write(mapping, mapping.read_text().replace("latin-1", "klingon"))
+    with pytest.raises(ConfigError, match=r"encoding = 'klingon': unknown text encoding"):
+        load_mapping(mapping)
+
+
 def test_existing_logs_are_kept_unless_forced(tmp_path: Path, capsys):
     path, _ = _simple(tmp_path)
     mapping = str(_write(tmp_path / "map.toml", MAPPING.format(file=path.name)))

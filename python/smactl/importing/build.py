@@ -39,6 +39,7 @@ from smactl.importing.sources import (
     Column,
     FieldRequest,
     Samples,
+    TextFormat,
     paired,
     read_delimited,
     read_mat,
@@ -165,7 +166,8 @@ def _read_file(
     stamps: set[str] = set()
     cols: dict[str, Column]
     if plan.format in ("csv", "tsv"):
-        cols = read_delimited(path, names, plan.delimiter, progress, plan.skip_rows)
+        text = TextFormat(plan.delimiter, plan.skip_rows, plan.encoding)
+        cols = read_delimited(path, names, text, progress)
     elif plan.format == "mat":
         cols = read_mat(path, names, plan.group)
     else:

@@ -13,6 +13,7 @@ Relative paths (`file`, `out`) are relative to the mapping file's folder.
 
 from __future__ import annotations
 
+import codecs
 import os
 import re
 from collections.abc import Mapping
@@ -58,6 +59,17 @@ FilePath = Annotated[Path, AfterValidator(_expanded)]
 Number = Annotated[float, Strict()]
 Boolean = Annotated[bool, Strict()]
 Integer = Annotated[int, Strict()]
+
+
+def _encoding(name: str) -> str:
+    """A text encoding Python knows, by its canonical name."""
+    try:
+        return codecs.lookup(name).name
+    except LookupError:
+        raise ValueError("unknown text encoding (e.g. 'utf-8', 'latin-1', 'cp1252')") from None
+
+
+Encoding = Annotated[str, Strict(), AfterValidator(_encoding)]
 String = Annotated[str, Strict()]
 
 #: Record and actuator names: they become file names and topic segments (`/sma/NAME/state`).
@@ -315,6 +327,7 @@ class _RecordTable(_Channels):
     skip_rows: Integer | None = Field(
         None, ge=0, le=1000, description="CSV/TSV: rows after the header to skip (a units row)."
     )
+    encoding: Encoding | None = Field(None, description="CSV/TSV: the text encoding (utf-8).")
     description: String | None = Field(None, max_length=1000, description="Free text.")
 
 
@@ -328,6 +341,7 @@ class _MappingTable(_Channels):
     format: Format | None = Field(None, description="Default format of the records' files.")
     delimiter: String | None = Field(None, min_length=1, max_length=1)
     skip_rows: Integer | None = Field(None, ge=0, le=1000)
+    encoding: Encoding | None = None
     record: list[Any] = Field(default_factory=list)
 
 
@@ -344,6 +358,7 @@ class RecordPlan:
     group: str | None
     delimiter: str
     skip_rows: int
+    encoding: str
     description: str | None
     time: TimeSpec
     input: InputSpec
@@ -511,6 +526,7 @@ def _record(
         group=rec.group,
         delimiter=delimiter,
         skip_rows=rec.skip_rows if rec.skip_rows is not None else (top.skip_rows or 0),
+        encoding=rec.encoding or top.encoding or "utf-8",
         description=rec.description,
         time=time,
         **{ch: specs[ch] for ch in CHANNELS if ch != "time"},
@@ -525,7 +541,7 @@ def _placement_problems(
     out: list[Problem] = []
     if rec.group is not None and fmt != "mat":
         out.append(Problem(f"{prefix}.group", rec.group, f"only for MAT files, not {fmt}"))
-    for key in ("delimiter", "skip_rows"):
+    for key in ("delimiter", "skip_rows", "encoding"):
         if getattr(rec, key) is not None and fmt not in ("csv", "tsv"):
             out.append(
                 Problem(f"{prefix}.{key}", getattr(rec, key), f"only for CSV/TSV, not {fmt}")

@@ -10,7 +10,7 @@ They know nothing of the mapping (`smactl.importing.build` asks them for names).
 """
 
 from smactl.importing.sources.columns import Column, Samples, paired
-from smactl.importing.sources.delimited import read_delimited
+from smactl.importing.sources.delimited import TextFormat, read_delimited
 from smactl.importing.sources.matlab import read_mat
 from smactl.importing.sources.mcapfile import FieldRequest, read_mcap
 from smactl.importing.sources.parquet import read_parquet
@@ -19,6 +19,7 @@ __all__ = [
     "Column",
     "FieldRequest",
     "Samples",
+    "TextFormat",
     "paired",
     "read_delimited",
     "read_mat",

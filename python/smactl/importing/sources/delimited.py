@@ -10,6 +10,7 @@ import io
 import sys
 import zlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -57,18 +58,27 @@ def _numbers(path: Path, name: str, cells: list[str], first_row: int) -> Column:
     return Column(values, present)
 
 
+@dataclass(frozen=True)
+class TextFormat:
+    """How a CSV/TSV file is written: its delimiter, the rows after the header to skip (a units
+    row) and its text encoding."""
+
+    delimiter: str = ","
+    skip_rows: int = 0
+    encoding: str = "utf-8"
+
+
 def read_delimited(
-    path: Path, names: Sequence[str], delimiter: str, progress: bool = False, skip_rows: int = 0
+    path: Path, names: Sequence[str], fmt: TextFormat, progress: bool = False
 ) -> dict[str, Column]:
-    """The columns `names` of a CSV/TSV file, `skip_rows` rows after the header skipped (a units
-    row); ImportDataError naming the file and listing its columns when one is not there, or
-    saying why the file is not readable text."""
+    """The columns `names` of a CSV/TSV file; ImportDataError naming the file and listing its
+    columns when one is not there, or saying why the file is not readable text."""
     try:
-        return _read(path, names, delimiter, progress, skip_rows)
+        return _read(path, names, fmt, progress)
     except UnicodeDecodeError as e:
         raise ImportDataError(
-            f"{path}: not UTF-8 text (byte {e.start} of the text: {e.reason}); expected a CSV "
-            "file with a header row"
+            f"{path}: not {fmt.encoding} text (byte {e.start} of the text: {e.reason}); expected "
+            "a CSV file with a header row (another encoding? set encoding, e.g. 'latin-1')"
         ) from None
     except csv.Error as e:
         raise ImportDataError(f"{path}: not a readable CSV file: {e}") from None
@@ -76,13 +86,14 @@ def read_delimited(
         raise ImportDataError(f"{path}: a damaged gzip file: {e}") from None
 
 
-def _read(
-    path: Path, names: Sequence[str], delimiter: str, progress: bool, skip_rows: int
-) -> dict[str, Column]:
+def _read(path: Path, names: Sequence[str], fmt: TextFormat, progress: bool) -> dict[str, Column]:
+    delimiter = fmt.delimiter
     size = path.stat().st_size
     with open(path, "rb") as raw:
         stream = gzip.GzipFile(fileobj=raw) if path.name.lower().endswith(".gz") else raw
-        text = io.TextIOWrapper(stream, encoding="utf-8-sig", newline="")
+        text = io.TextIOWrapper(
+            stream, encoding="utf-8-sig" if fmt.encoding == "utf-8" else fmt.encoding, newline=""
+        )
         lines = iter(text)
         row_no = 0
         header_line = None
@@ -100,9 +111,9 @@ def _read(
                 raise missing(path, "column", name, header, _columns(header, delimiter))
             index[name] = header.index(name)
         cells: dict[str, list[str]] = {n: [] for n in names}
-        for _ in range(skip_rows):
+        for _ in range(fmt.skip_rows):
             next(lines, None)
-        first = row_no + 1 + skip_rows
+        first = row_no + 1 + fmt.skip_rows
         bar = tqdm(
             total=size,
             unit="B",
