@@ -755,6 +755,9 @@ def test_a_latin_1_csv_needs_its_encoding_named(tmp_path: Path):
     _write(mapping, mapping.read_text().replace("latin-1", "klingon"))
     with pytest.raises(ConfigError, match=r"encoding = 'klingon': unknown text encoding"):
         load_mapping(mapping)
+    _write(mapping, mapping.read_text().replace("klingon", "rot13"))
+    with pytest.raises(ConfigError, match=r"encoding = 'rot13': 'rot-13' is a codec, not a text"):
+        load_mapping(mapping)
 
 
 def test_existing_logs_are_kept_unless_forced(tmp_path: Path, capsys):

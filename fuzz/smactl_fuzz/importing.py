@@ -75,6 +75,8 @@ _PLAUSIBLE: dict[str, st.SearchStrategy[Any]] = {
     "held_out": st.booleans(),
     "actuator": st.sampled_from(["wire", "a/b"]),
     "period_s": st.floats(1e-3, 1.0),
+    "skip_rows": st.integers(-1, 400),
+    "encoding": st.sampled_from(["utf-8", "latin-1", "utf-16", "rot13", "nope"]),
 }
 
 
@@ -89,7 +91,17 @@ def _table(keys: list[str], required: dict[str, Any]) -> st.SearchStrategy[dict[
 def documents() -> st.SearchStrategy[dict[str, Any]]:
     """Mapping documents from the schema's keys (before mutation)."""
     record = _table(
-        ["name", "file", "format", "held_out", "window_s", "group", "delimiter"],
+        [
+            "name",
+            "file",
+            "format",
+            "held_out",
+            "window_s",
+            "group",
+            "delimiter",
+            "skip_rows",
+            "encoding",
+        ],
         {"name": "r1", "file": "rec.csv"},
     )
     return st.fixed_dictionaries(

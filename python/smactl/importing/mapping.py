@@ -64,9 +64,12 @@ Integer = Annotated[int, Strict()]
 def _encoding(name: str) -> str:
     """A text encoding Python knows, by its canonical name."""
     try:
-        return codecs.lookup(name).name
+        info = codecs.lookup(name)
     except LookupError:
         raise ValueError("unknown text encoding (e.g. 'utf-8', 'latin-1', 'cp1252')") from None
+    if not getattr(info, "_is_text_encoding", True):  # rot13, base64: codecs, not encodings
+        raise ValueError(f"{info.name!r} is a codec, not a text encoding")
+    return info.name
 
 
 Encoding = Annotated[str, Strict(), AfterValidator(_encoding)]
