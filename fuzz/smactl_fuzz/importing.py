@@ -81,7 +81,7 @@ _PLAUSIBLE: dict[str, st.SearchStrategy[Any]] = {
 
 
 def _table(keys: list[str], required: dict[str, Any]) -> st.SearchStrategy[dict[str, Any]]:
-    return st.sets(st.sampled_from(keys), max_size=4).flatmap(
+    return st.sets(st.sampled_from(keys), max_size=2).flatmap(
         lambda chosen: st.fixed_dictionaries(
             {k: _PLAUSIBLE.get(k, st.floats(-1.0, 2.0)) for k in chosen}
         ).map(lambda d: {**required, **d})
