@@ -25,7 +25,9 @@ pub enum InputKind {
     /// A voltage across the wire: `u` in V, `P = u^2 / R`.
     Voltage,
     /// A PWM duty cycle (0..1) of a supply voltage `Vs`: `P = u Vs^2 / R`, the duty averaged
-    /// over each control period (the PWM frequency far above the loop's).
+    /// over each control period (the PWM frequency far above the loop's). Also read as
+    /// `"duty"`, the name `smactl import`'s mapping files and logs give it.
+    #[serde(alias = "duty")]
     Pwm,
     /// An electrical power: `u` in W, `P = u`.
     Power,
@@ -47,7 +49,7 @@ impl InputKind {
         match s {
             "current" => Ok(InputKind::Current),
             "voltage" => Ok(InputKind::Voltage),
-            "pwm" => Ok(InputKind::Pwm),
+            "pwm" | "duty" => Ok(InputKind::Pwm),
             "power" => Ok(InputKind::Power),
             _ => Err(format!(
                 "input must be one of current, voltage, pwm, power; got {s:?}"
@@ -531,6 +533,9 @@ mod tests {
             "{text}"
         );
         assert_eq!(serde_json::from_str::<ThermalParams>(&text).unwrap(), pwm);
+        let duty: Drive = serde_json::from_str(r#"{"kind": "duty", "supply_v": 24}"#).unwrap();
+        assert_eq!(duty, Drive::pwm(24.0));
+        assert_eq!(Drive::parse("duty", 24.0), Ok(Drive::pwm(24.0)));
         let v: Drive = serde_json::from_str(r#"{"kind": "voltage"}"#).unwrap();
         assert_eq!(v, Drive::new(InputKind::Voltage, 0.0));
         for (bad, says) in [
@@ -538,7 +543,7 @@ mod tests {
             (r#"{"kind": "pwm", "supply_v": -3}"#, "supply_v"),
             (r#"{"kind": "voltage", "supply_v": 3}"#, "pwm input only"),
             (r#"{"kind": "power", "unit": "A"}"#, "unit"),
-            (r#"{"kind": "duty"}"#, "unknown variant"),
+            (r#"{"kind": "amps"}"#, "unknown variant"),
         ] {
             let e = serde_json::from_str::<Drive>(bad).unwrap_err().to_string();
             assert!(e.contains(says), "{bad}: {e}");
