@@ -80,7 +80,7 @@ def test_input_kinds_roundtrip_and_refuse_nonsense():
     assert "input" not in smactl.ThermalParams().to_json()  # the current input: as before
     assert smactl.ThermalParams().with_input("pwm", 24.0) == pwm
     for kw, says in [
-        ({"input": "duty"}, "input must be one of current, voltage, pwm, power"),
+        ({"input": "amps"}, "input must be one of current, voltage, pwm, power"),
         ({"input": "pwm"}, "supply_v"),
         ({"input": "pwm", "supply_v": math.nan}, "supply_v"),
     ]:
