@@ -282,3 +282,29 @@ def test_smactl_run_drives_a_pwm_sim_wire(tmp_path: Path, sockdir: Path) -> None
     assert sum(c.get("power_w") is not None for c in control) > 0.9 * len(control)
     (attached,) = [v for k, v in log.attachments.items() if k.startswith("model/")]
     assert json.loads(attached)["thermal"]["input"]["kind"] == "pwm"
+
+
+def test_identify_a_pwm_wire_in_duty_then_track_with_it(tmp_path: Path) -> None:
+    """`smactl identify` on the PWM wire runs the protocol in duty (its range the thesis's
+    36-130 C carried over through D Vs^2 / R), records the input in the model, and `smactl sim`
+    tracks with that model (4 levels per family, to keep it short)."""
+    plant, model, log = (
+        plant_file(tmp_path / "wire.toml"),
+        tmp_path / "id.json",
+        tmp_path / "id.mcap",
+    )
+    args = ["identify", "--plant", str(plant), "--levels", "4", "--settle", "60", "--quiet"]
+    assert main([*args, "--out", str(model), "--log", str(log)]) == 0
+    doc = json.loads(model.read_text())
+    assert doc["thermal"]["input"] == {"kind": "pwm", "supply_v": 12.0, "unit": "duty"}
+    ident = doc["provenance"]["identify"]
+    assert (ident["i_min_a"], ident["i_max_a"]) == (0.022, 0.242)
+    duty = RunData.from_mcap(log).actuator().state["command_a"]
+    assert np.nanmax(duty) == pytest.approx(0.242) and np.nanmin(duty) >= 0.0
+    out = tmp_path / "steps.mcap"
+    sim = ["sim", "steps", "--model", str(model), "--plant", str(plant), "--quiet"]
+    assert main([*sim, "--duration", "400", "--out", str(out)]) == 0
+    run = RunData.from_mcap(out)
+    assert set(run.actuator().state["fault"]) == {"none"}
+    f = metrics_for_run(run)
+    assert f["settled_rms"] < 1e-3, f  # 2.5e-4 seen, 5 of 9 steps settled in 400 s
