@@ -81,7 +81,7 @@ period_s = 0.03
 column = "t"
 [input]
 column = "u"
-kind = "duty"
+kind = "pwm"
 unit = "fraction"
 supply_v = 12.0
 [output]
@@ -135,8 +135,8 @@ def test_the_fixtures_csv_and_mat_import_into_valid_logs_with_the_same_numbers(b
         assert run["backend"] == "import" and run["experiment"] == "import"
         assert run["record"] == name and run["held_out"] == str(held_out).lower()
         assert (run["input_kind"], run["input_unit"], run["supply_v"]) == (
+            "pwm",
             "duty",
-            "fraction",
             "6.0",
         )
         doc = json.loads(atts["import.json"])
@@ -270,7 +270,7 @@ def _fmt_mapping(tmp_path: Path, file: str, extra: str = "", columns: bool = Tru
 {extra}
 [time]
 unit = "s"
-{cols[0]}kind = "duty"
+{cols[0]}kind = "pwm"
 unit = "fraction"
 {cols[1]}quantity = "strain"
 unit = "fraction"
@@ -627,7 +627,7 @@ def test_a_bad_mapping_lists_every_problem_with_its_key(tmp_path: Path, capsys):
     assert "map.toml" in err
     assert "colour = 'red': unknown key" in err
     assert "6 problem(s)" in err
-    assert "input.unit = 'mA': not one of the duty input's units: 'fraction' or '%'" in err
+    assert "input.unit = 'mA': not one of the pwm input's units: 'fraction' or '%'" in err
     assert "output: gauge_length_m: only for a position or voltage output" in err
     assert "record[1].output.zero = 'x'" in err
     assert "record[1].output.unit = 'yards': not one of the strain output's units" in err
@@ -776,9 +776,7 @@ def test_existing_logs_are_kept_unless_forced(tmp_path: Path, capsys):
 
 def test_the_command_refuses_without_a_traceback_in_a_real_process(tmp_path: Path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    _write(
-        tmp_path / "map.toml", "[input]\nkind = 'duty'\n[[record]]\nname = 'r'\nfile = 'x.csv'\n"
-    )
+    _write(tmp_path / "map.toml", "[input]\nkind = 'pwm'\n[[record]]\nname = 'r'\nfile = 'x.csv'\n")
     run = subprocess.run(
         [sys.executable, "-m", "smactl.cli", "import", str(tmp_path / "map.toml")],
         env=env,

@@ -61,7 +61,7 @@ _PLAUSIBLE: dict[str, st.SearchStrategy[Any]] = {
     "time": st.sampled_from(["t", "y", "nope"]),
     "unit": st.sampled_from(["s", "ms", "fraction", "%", "mA", "A", "mm", "V", "yards"]),
     "time_unit": st.sampled_from(["s", "ms", "ns", "h"]),
-    "kind": st.sampled_from(["current", "voltage", "duty", "power", "heat"]),
+    "kind": st.sampled_from(["current", "voltage", "pwm", "power", "heat"]),
     "quantity": st.sampled_from(["strain", "position", "voltage", "force"]),
     "zero": st.sampled_from(["none", "first", "window", "mean"]),
     "zero_window_s": st.lists(st.floats(-1.0, 1.0), min_size=0, max_size=3),
@@ -108,7 +108,7 @@ def documents() -> st.SearchStrategy[dict[str, Any]]:
         {
             "time": _table(list(TimeSpec.model_fields), {"column": "t"}),
             "input": _table(
-                list(InputSpec.model_fields), {"column": "u", "kind": "duty", "unit": "fraction"}
+                list(InputSpec.model_fields), {"column": "u", "kind": "pwm", "unit": "fraction"}
             ),
             "output": _table(
                 list(OutputSpec.model_fields),

@@ -25,9 +25,7 @@ pub enum InputKind {
     /// A voltage across the wire: `u` in V, `P = u^2 / R`.
     Voltage,
     /// A PWM duty cycle (0..1) of a supply voltage `Vs`: `P = u Vs^2 / R`, the duty averaged
-    /// over each control period (the PWM frequency far above the loop's). Also read as
-    /// `"duty"`, the name `smactl import`'s mapping files and logs give it.
-    #[serde(alias = "duty")]
+    /// over each control period (the PWM frequency far above the loop's).
     Pwm,
     /// An electrical power: `u` in W, `P = u`.
     Power,
@@ -49,7 +47,7 @@ impl InputKind {
         match s {
             "current" => Ok(InputKind::Current),
             "voltage" => Ok(InputKind::Voltage),
-            "pwm" | "duty" => Ok(InputKind::Pwm),
+            "pwm" => Ok(InputKind::Pwm),
             "power" => Ok(InputKind::Power),
             _ => Err(format!(
                 "input must be one of current, voltage, pwm, power; got {s:?}"
@@ -533,9 +531,9 @@ mod tests {
             "{text}"
         );
         assert_eq!(serde_json::from_str::<ThermalParams>(&text).unwrap(), pwm);
-        let duty: Drive = serde_json::from_str(r#"{"kind": "duty", "supply_v": 24}"#).unwrap();
-        assert_eq!(duty, Drive::pwm(24.0));
-        assert_eq!(Drive::parse("duty", 24.0), Ok(Drive::pwm(24.0)));
+        // One name for each kind (smactl import's mapping files use the same ones).
+        assert!(serde_json::from_str::<Drive>(r#"{"kind": "duty", "supply_v": 24}"#).is_err());
+        assert!(Drive::parse("duty", 24.0).is_err());
         let v: Drive = serde_json::from_str(r#"{"kind": "voltage"}"#).unwrap();
         assert_eq!(v, Drive::new(InputKind::Voltage, 0.0));
         for (bad, says) in [

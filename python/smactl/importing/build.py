@@ -109,7 +109,7 @@ class ImportedRecord:
 
     @property
     def input_unit(self) -> str:
-        """The SI unit the log's `input` is in (A, V, fraction, W)."""
+        """The unit the log's `input` is in (A, V, duty: a fraction 0-1, W), the core's names."""
         return INPUT_SI_UNIT[self.plan.input.kind]
 
     def invalid_spans(self) -> list[tuple[float, float]]:
@@ -200,7 +200,7 @@ def _input_values(plan: RecordPlan, s: Series, where: str) -> Series:
     spec: InputSpec = plan.input
     v = s.v * INPUT_UNITS[spec.kind][spec.unit]
     finite = v[np.isfinite(v)]
-    if spec.kind == "duty" and finite.size and (finite.min() < 0.0 or finite.max() > 1.0):
+    if spec.kind == "pwm" and finite.size and (finite.min() < 0.0 or finite.max() > 1.0):
         raise ImportDataError(
             f"{where}: a duty of {finite.min():.6g} .. {finite.max():.6g} after unit "
             f"{spec.unit!r}: expected 0 .. 1 (is the unit '%'?)"

@@ -173,20 +173,21 @@ class InputSpec(_KindUnits):
     KIND_KEY = "kind"
     UNITS = INPUT_UNITS
 
-    kind: Literal["current", "voltage", "duty", "power"] = Field(
-        description="current | voltage | duty (PWM duty of a supply voltage) | power."
+    kind: Literal["current", "voltage", "pwm", "power"] = Field(
+        description="current | voltage | pwm (the PWM duty of a supply voltage) | power "
+        "(the names of `[[actuator]] input`)."
     )
     unit: String = Field(
-        description="current: A, mA; voltage: V, mV; duty: fraction (0-1), %; power: W, mW."
+        description="current: A, mA; voltage: V, mV; pwm: fraction (a duty 0-1), %; power: W, mW."
     )
     supply_v: Number | None = Field(
-        None, gt=0.0, le=1000.0, description="duty: the supply voltage the PWM switches, V."
+        None, gt=0.0, le=1000.0, description="pwm: the supply voltage the PWM switches, V."
     )
 
     @model_validator(mode="after")
     def _supply(self) -> InputSpec:
-        if self.supply_v is not None and self.kind != "duty":
-            raise ValueError(f"supply_v is for a duty input, not a {self.kind} one")
+        if self.supply_v is not None and self.kind != "pwm":
+            raise ValueError(f"supply_v is for a pwm input, not a {self.kind} one")
         return self
 
 

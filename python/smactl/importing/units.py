@@ -14,11 +14,11 @@ TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 INPUT_UNITS: dict[str, dict[str, float]] = {
     "current": {"A": 1.0, "mA": 1e-3},
     "voltage": {"V": 1.0, "mV": 1e-3},
-    "duty": {"fraction": 1.0, "%": 1e-2},
+    "pwm": {"fraction": 1.0, "%": 1e-2},
     "power": {"W": 1.0, "mW": 1e-3},
 }
-#: The SI unit of each input kind as the log records it.
-INPUT_SI_UNIT: dict[str, str] = {"current": "A", "voltage": "V", "duty": "fraction", "power": "W"}
+#: The unit of each input kind as the log records it (the core's names: a duty is a fraction).
+INPUT_SI_UNIT: dict[str, str] = {"current": "A", "voltage": "V", "pwm": "duty", "power": "W"}
 INPUT_KINDS: tuple[str, ...] = tuple(INPUT_UNITS)
 
 #: The output, per quantity: a strain as logged, a position, or a position sensor's voltage.

@@ -221,7 +221,7 @@ actuator = "wire"
 
 [input]
 {input_keys}
-kind = "duty"
+kind = "pwm"
 unit = "fraction"
 supply_v = {SUPPLY_V}
 
