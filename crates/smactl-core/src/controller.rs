@@ -18,6 +18,7 @@
 //! Deterministic, allocation-free and panic-free per step; the whole state is serde, so a
 //! controller can be snapshotted and restored bit for bit.
 
+use crate::correction::{CorrectionMode, CorrectionSettings, LostTest, Trend};
 use crate::ekf::{Anpm, EkfReport, EkfSettings, EkfStatus};
 use crate::error::Error;
 use crate::model::ModelFile;
@@ -146,6 +147,10 @@ pub struct ControllerSettings {
     /// (heating and cooling branches), only their mean says the cooling changed.
     #[serde(default)]
     pub convection_tau_s: f64,
+    /// The output correction and the lost-model test ([`crate::correction`]). Missing in
+    /// JSON: the defaults (the `bias` filter, as before the setting).
+    #[serde(default)]
+    pub correction: CorrectionSettings,
     /// LM MPC settings (`u_min`, `u_max` and `ts` are taken from the fields above).
     pub mpc: MpcSettings,
     /// Iterated EKF settings.
@@ -183,6 +188,7 @@ impl Default for ControllerSettings {
             convection_gain: 0.01,
             convection_range: 2.0,
             convection_tau_s: 1.0,
+            correction: CorrectionSettings::default(),
             // On the simulated Flexinol wire (docs/mpc.md, "closed loop on the plant") the
             // terminal temperature term at 1.0/K gave steps RMS 0.0046 and 0.05 Hz sine RMS
             // 0.00057 against 0.0141 / 0.0116 at the MPC's own default of 0.2/K: the identified
@@ -342,6 +348,7 @@ impl ControllerSettings {
         self.pid.ts = self.ts;
         self.mpc.validate()?;
         self.ekf.validate()?;
+        self.correction.validate()?;
         self.pid.validate()?;
         Ok(self)
     }
@@ -464,6 +471,12 @@ crate::record::step_output! {
         convection_scale: f64 = 1.0 => Number, "", false, Control, false;
         /// True on the step the adapted model was found diverged and reset to the offline one.
         model_reset: bool = false => Boolean, "", false, Unlogged, false;
+        /// True when that reset was the lost-model test's (its one-step error against the
+        /// open-loop model's, [`CorrectionSettings::lost_window`]), not the EKF's own.
+        model_lost: bool = false => Boolean, "", false, Unlogged, false;
+        /// The one-step prediction of y(k) with the output correction (what the MPC's
+        /// prediction is one step ahead), made before y(k) was measured.
+        strain_pred_corrected: f64 = f64::NAN => Number, "", true, Unlogged, false;
         /// Why the actuator is in its safe state (the loop refines the code it logs; missing
         /// in identification logs, which have no controller).
         fault: Fault = Fault::None => String, "", true, State, false;
@@ -506,6 +519,13 @@ struct ControllerState {
     /// Low-passed temperature correction, K per sample.
     #[serde(default)]
     correction_mean: f64,
+    /// The trend filter of the output correction ([`crate::correction::Trend`]); it runs in
+    /// every mode (its noise estimate serves the lost-model test).
+    #[serde(default = "fresh_trend")]
+    trend: Trend,
+    /// The lost-model test's statistics.
+    #[serde(default)]
+    lost: LostTest,
     /// The MPC's last terminal target while the setpoint was held (NaN: none), C.
     #[serde(default = "nan", with = "nan_as_null")]
     t_hold: f64,
@@ -525,6 +545,10 @@ fn one() -> f64 {
     1.0
 }
 
+fn fresh_trend() -> Trend {
+    Trend::new(&CorrectionSettings::default())
+}
+
 fn nan() -> f64 {
     f64::NAN
 }
@@ -532,7 +556,7 @@ fn nan() -> f64 {
 /// A float whose NaN means "none": JSON has no NaN and serde_json writes it as `null`, which
 /// reads back as NaN here (a snapshot taken before the first setpoint, or while no target is
 /// held, restores).
-mod nan_as_null {
+pub(crate) mod nan_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -620,6 +644,8 @@ impl Controller {
             bias: 0.0,
             h_scale: 1.0,
             correction_mean: 0.0,
+            trend: Trend::new(&settings.correction),
+            lost: LostTest::default(),
             t_hold: f64::NAN,
             last_setpoint: f64::NAN,
             last_strain: f64::NAN,
@@ -647,6 +673,8 @@ impl Controller {
         s.bias = 0.0;
         s.h_scale = 1.0;
         s.correction_mean = 0.0;
+        s.trend = Trend::new(&s.settings.correction);
+        s.lost = LostTest::default();
         s.t_hold = f64::NAN;
         s.last_setpoint = f64::NAN;
         s.last_strain = f64::NAN;
@@ -721,6 +749,42 @@ impl Controller {
         self.state.steps
     }
 
+    /// The output correction in force (the MPC's `bias`), strain.
+    pub fn bias(&self) -> f64 {
+        self.state.bias
+    }
+
+    /// The strain noise variance the output correction estimates on line, strain^2.
+    pub fn noise_var(&self) -> f64 {
+        self.state.trend.noise_var
+    }
+
+    /// What the MPC predicts from the state after the last step for the currents `currents`
+    /// (`currents[j]` applied during the `j`-th period from now; the last one held): `out[j]`
+    /// is the strain `j + 1` periods ahead, the adapted NPM plus the output correction.
+    /// `t` is the temperature the last step's MPC started from (its `temperature_c`) and `r`
+    /// the resistance, ohms (NaN: the model's). Allocation-free.
+    pub fn predict_ahead(&self, t: f64, r: f64, currents: &[f64], out: &mut [f64]) {
+        let s = &self.state;
+        let r = if r.is_finite() && r > 0.0 {
+            r
+        } else {
+            s.thermal.resistance_ohm
+        };
+        let input = MpcInput {
+            t,
+            memory: &s.memory,
+            u_prev: s.u_prev,
+            r,
+            bias: s.bias,
+            setpoints: &[],
+            t_hold: f64::NAN,
+        };
+        let thermal = s.thermal.with_convection_scale(s.h_scale);
+        self.mpc
+            .predict_outputs(s.anpm.npm(), &thermal, &input, currents, out);
+    }
+
     /// The whole control step (see the module docs). Never panics, never allocates.
     pub fn step(&mut self, x: &StepInput) -> StepOutput {
         let mut out = StepOutput::empty();
@@ -755,6 +819,22 @@ impl Controller {
             report_ekf(&mut s.anpm, &rep, &mut out);
         } else {
             out.strain_pred = s.anpm.npm().step(&mut s.memory, t);
+        }
+        let cc = cfg.correction;
+        out.strain_pred_corrected = match cc.mode {
+            CorrectionMode::Bias => out.strain_pred + s.bias,
+            CorrectionMode::Trend => s.trend.predict(&cc, out.strain_pred),
+        };
+        if cfg.adapt && sample_ok {
+            let (ea, eo) = (
+                x.strain - out.strain_pred,
+                x.strain - out.strain_pred_offline,
+            );
+            if s.lost.add(&cc, ea, eo, s.trend.noise_var) {
+                s.anpm.reset_to_offline();
+                out.model_reset = true;
+                out.model_lost = true;
+            }
         }
 
         // 3b. Temperature correction from the offline model's error where it has a slope.
@@ -795,11 +875,31 @@ impl Controller {
         }
 
         // 4. Output correction from the (adapted) model's error at this sample.
-        if sample_ok && cfg.bias_gain > 0.0 {
-            let err = x.strain - s.anpm.predict(&s.memory, t);
-            if err.is_finite() {
-                let b = s.bias + cfg.bias_gain * (err - s.bias);
-                s.bias = b.clamp(-cfg.bias_max, cfg.bias_max);
+        if sample_ok {
+            let post = s.anpm.predict(&s.memory, t);
+            let next_start = if s.t_est.to_bits() == t.to_bits() {
+                post
+            } else {
+                s.anpm.predict(&s.memory, s.t_est)
+            };
+            s.trend.update(&cc, out.strain_pred, next_start, x.strain);
+            match cc.mode {
+                CorrectionMode::Bias if cfg.bias_gain > 0.0 => {
+                    let err = x.strain - post;
+                    if err.is_finite() {
+                        let b = s.bias + cfg.bias_gain * (err - s.bias);
+                        s.bias = b.clamp(-cfg.bias_max, cfg.bias_max);
+                    }
+                }
+                CorrectionMode::Bias => {}
+                CorrectionMode::Trend => {
+                    // Against the model where the MPC's prediction starts (T(k) before the
+                    // temperature correction, as the solve below takes it).
+                    let b = s.trend.estimate() - post;
+                    if b.is_finite() {
+                        s.bias = b.clamp(-cfg.bias_max, cfg.bias_max);
+                    }
+                }
             }
         }
         out.bias = s.bias;

@@ -9,6 +9,9 @@
 //! - [`mpc`]: Levenberg-Marquardt MPC over thermal model + NPM, (2.37)-(2.40);
 //! - [`pid`]: the PID baseline with anti-windup;
 //! - [`controller`]: one actuator's whole control step, and the batch step over many;
+//! - [`correction`]: the output correction (how the measured strain feeds the prediction) and
+//!   the lost-model test;
+//! - [`predict`]: the predictions of a recorded run (`smactl predict`);
 //! - [`record`]: the per-period record (every logged field once: type, unit, meaning);
 //! - [`train`]: LM training of one FOR-curve network (identification);
 //! - [`model`]: the versioned JSON model file;
@@ -21,6 +24,7 @@
 
 pub mod classical;
 pub mod controller;
+pub mod correction;
 pub mod ekf;
 pub mod error;
 pub mod example;
@@ -29,6 +33,7 @@ pub mod model;
 pub mod mpc;
 pub mod pid;
 pub mod plant;
+pub mod predict;
 pub mod preisach;
 pub mod record;
 pub mod rng;

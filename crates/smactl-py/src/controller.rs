@@ -3,7 +3,7 @@
 
 use crate::errors::{BindError, Result};
 use crate::record::{output_columns, output_dict};
-use numpy::{PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use smactl_core::controller::{Controller, ControllerSettings, Mode, Preview, StepInput};
@@ -327,6 +327,71 @@ impl PyControllerBank {
     }
 }
 
+/// The predictions of a recorded run (`smactl_core::predict::predict_record`): arrays
+/// `open_loop`, `model`, `one_step`, `n_step`, `temperature_c` (float) and `lost`, `reset`
+/// (bool), one element per period. The inputs are equal-length arrays; `n` is the N-step
+/// horizon (periods). Releases the GIL.
+#[pyfunction]
+#[pyo3(signature = (model_json, strain, resistance_ohm, valid, command_a, n, settings_json=None, preset="default"))]
+#[allow(clippy::too_many_arguments)]
+fn predict_record<'py>(
+    py: Python<'py>,
+    model_json: &str,
+    strain: PyReadonlyArray1<'py, f64>,
+    resistance_ohm: PyReadonlyArray1<'py, f64>,
+    valid: PyReadonlyArray1<'py, bool>,
+    command_a: PyReadonlyArray1<'py, f64>,
+    n: usize,
+    settings_json: Option<&str>,
+    preset: &str,
+) -> Result<Bound<'py, PyDict>> {
+    use smactl_core::predict::{self, RecordedPeriod};
+    let model = ModelFile::from_json(model_json)?;
+    let base = ControllerSettings::preset(preset)?;
+    let settings = match settings_json {
+        Some(text) => ControllerSettings::from_json_over(&base, text)?,
+        None => base,
+    };
+    let (y, r, v, u) = (
+        strain.as_slice()?,
+        resistance_ohm.as_slice()?,
+        valid.as_slice()?,
+        command_a.as_slice()?,
+    );
+    if r.len() != y.len() || v.len() != y.len() || u.len() != y.len() {
+        return Err(BindError::from(Error::InvalidInput(format!(
+            "predict: {} strains, {} resistances, {} valid flags, {} commands",
+            y.len(),
+            r.len(),
+            v.len(),
+            u.len()
+        ))));
+    }
+    let record: Vec<RecordedPeriod> = (0..y.len())
+        .map(|k| RecordedPeriod {
+            strain: y[k],
+            resistance_ohm: r[k],
+            valid: v[k],
+            command_a: u[k],
+        })
+        .collect();
+    let rows = py.detach(|| predict::predict_record(&model, &settings, &record, n))?;
+    let d = PyDict::new(py);
+    let col = |f: fn(&predict::Predicted) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+    d.set_item("open_loop", PyArray1::from_vec(py, col(|p| p.open_loop)))?;
+    d.set_item("model", PyArray1::from_vec(py, col(|p| p.model)))?;
+    d.set_item("one_step", PyArray1::from_vec(py, col(|p| p.one_step)))?;
+    d.set_item("n_step", PyArray1::from_vec(py, col(|p| p.n_step)))?;
+    d.set_item(
+        "temperature_c",
+        PyArray1::from_vec(py, col(|p| p.temperature_c)),
+    )?;
+    let flags = |f: fn(&predict::Predicted) -> bool| rows.iter().map(f).collect::<Vec<bool>>();
+    d.set_item("lost", PyArray1::from_vec(py, flags(|p| p.lost)))?;
+    d.set_item("reset", PyArray1::from_vec(py, flags(|p| p.reset)))?;
+    Ok(d)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {
     m.add_class::<PyController>()?;
     m.add_class::<PyControllerBank>()?;
@@ -335,5 +400,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {
         smactl_core::controller::PREVIEW_MAX,
     )?;
     m.add_function(wrap_pyfunction!(controller_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(predict_record, m)?)?;
     Ok(())
 }

@@ -204,6 +204,46 @@ impl Mpc {
         }
     }
 
+    /// The prediction alone, for given currents: `out[j - 1] = y_p(k+j)` (bias included) for
+    /// `j = 1..=out.len()`, the current `currents[j - 1]` applied during sample `k+j-1` (the
+    /// last one held beyond the slice; NaN everywhere if it is empty). The same steps as the
+    /// solver's prediction (latent heat, the NPM on a copy of the memory, the monotone envelope
+    /// when it is on) without the derivatives: what the MPC predicts for those currents.
+    pub fn predict_outputs(
+        &self,
+        npm: &Npm,
+        th: &ThermalParams,
+        x: &MpcInput<'_>,
+        currents: &[f64],
+        out: &mut [f64],
+    ) {
+        let Some(&last) = currents.last() else {
+            out.fill(f64::NAN);
+            return;
+        };
+        let span = Self::latent_span(npm, th);
+        let dir = self.direction(npm);
+        let mut mem = *x.memory;
+        let mut t = x.t;
+        let mut env = monotone_start(npm, &mem, t, dir);
+        let mut y_prev = npm.step(&mut { mem }, t);
+        for (j, slot) in out.iter_mut().enumerate() {
+            let u = currents.get(j).copied().unwrap_or(last);
+            let (next, _, _) = th.step_partials(t, u, x.r, self.settings.ts);
+            let f = if span != 0.0 {
+                th.latent_factor(next - t, npm.step(&mut { mem }, next) - y_prev, span)
+            } else {
+                1.0
+            };
+            let next = t + (next - t) * f;
+            let moved = f64::from(i8::from(next > t) - i8::from(next < t));
+            t = next;
+            y_prev = npm.step(&mut mem, t);
+            let (y, _) = monotone_envelope(&mut env, y_prev, UVec::zeros(), moved, dir);
+            *slot = y + x.bias;
+        }
+    }
+
     /// The residual vector `e` and its Jacobian rows `de/dU` at `u`, written as `(e_i, row_i)`
     /// into `out` (for tests and cross-checks; `t_target` is the terminal term's target,
     /// ignored when the term is off). Returns the number of residuals,

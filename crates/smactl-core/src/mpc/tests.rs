@@ -956,3 +956,73 @@ proptest! {
         }
     }
 }
+
+/// `predict_outputs` is the solver's own prediction: on random currents (one per sample),
+/// histories and both envelope settings, with latent heat, it equals the strains the residuals
+/// imply (`y = yd - r y_scale - bias`) to rounding.
+#[test]
+fn predict_outputs_is_the_solvers_prediction() {
+    let mut rng = crate::rng::Rng::new(11);
+    let mut th = ThermalParams::thesis();
+    th.latent_heat_j_per_g = 20.0;
+    for case in 0..200 {
+        let s = MpcSettings {
+            n1: 1,
+            n2: 8,
+            nu: 8,
+            block: 1,
+            u_min: 0.0,
+            terminal_weight: 0.0,
+            monotone: case % 2 == 0,
+            ..MpcSettings::default()
+        };
+        let mpc = Mpc::new(s).unwrap();
+        let npm = crate::preisach::tests::synthetic();
+        let mut mem = npm.init(30.0);
+        let t = 40.0 + 80.0 * rng.uniform();
+        npm.step(&mut mem, 40.0 + 90.0 * rng.uniform());
+        npm.step(&mut mem, t);
+        let mut u = UVec::zeros();
+        for i in 0..8 {
+            u[i] = 0.5 * rng.uniform();
+        }
+        let sp = [0.02];
+        let x = MpcInput {
+            t,
+            memory: &mem,
+            u_prev: 0.2,
+            r: 2.0,
+            bias: 1e-3,
+            setpoints: &sp,
+            t_hold: f64::NAN,
+        };
+        let mut rows = vec![(0.0, UVec::zeros()); mpc.n_residuals()];
+        mpc.residuals(&npm, &th, &x, &u, f64::NAN, &mut rows);
+        let mut out = [0.0; 8];
+        mpc.predict_outputs(&npm, &th, &x, u.as_slice(), &mut out);
+        for j in 0..8 {
+            let y = 0.02 - rows[j].0 * s.y_scale;
+            assert!(
+                (out[j] - y).abs() < 1e-12,
+                "case {case} j {j}: {} vs {y}",
+                out[j]
+            );
+        }
+    }
+    // No currents: NaN, no panic.
+    let mpc = Mpc::new(MpcSettings::default()).unwrap();
+    let npm = crate::preisach::tests::synthetic();
+    let mem = npm.init(30.0);
+    let x = MpcInput {
+        t: 30.0,
+        memory: &mem,
+        u_prev: 0.2,
+        r: 2.0,
+        bias: 0.0,
+        setpoints: &[],
+        t_hold: f64::NAN,
+    };
+    let mut out = [0.0; 3];
+    mpc.predict_outputs(&npm, &th, &x, &[], &mut out);
+    assert!(out.iter().all(|v| v.is_nan()));
+}

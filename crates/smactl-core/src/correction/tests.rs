@@ -1,0 +1,111 @@
+use super::*;
+use crate::rng::Rng;
+use proptest::prelude::*;
+
+#[test]
+fn kalata_gains_span_persistence_to_none() {
+    let (a, b) = kalata_gains(0.0);
+    assert!(a.abs() < 1e-12 && b.abs() < 1e-12, "{a} {b}");
+    let (a, b) = kalata_gains(1e6);
+    assert!((a - 1.0).abs() < 1e-3 && (b - 2.0).abs() < 1e-2, "{a} {b}");
+    // lambda 0.1: alpha 0.36, beta 0.08 (Kalata 1984, table values).
+    let (a, b) = kalata_gains(0.1);
+    assert!(
+        (a - 0.36).abs() < 1e-12 && (b - 0.08).abs() < 1e-12,
+        "{a} {b}"
+    );
+}
+
+/// A smooth ramp-and-sine strain with white noise, the model a constant offset plus a
+/// jump: the trend filter beats persistence, learns the noise and ignores the jump.
+#[test]
+fn the_trend_filter_beats_persistence_on_a_smooth_noisy_strain() {
+    let s = CorrectionSettings::default();
+    let mut rng = Rng::new(7);
+    let sigma = 2e-5;
+    let truth = |k: usize| 0.02 + 0.01 * (k as f64 * 0.003).sin();
+    let mut f = Trend::new(&s);
+    let (mut e_f, mut e_p, mut n) = (0.0, 0.0, 0);
+    let mut y_last = f64::NAN;
+    for k in 0..20_000 {
+        let model = truth(k) + 1e-3 + if k > 10_000 { 3e-3 } else { 0.0 };
+        let y = truth(k) + sigma * rng.normal();
+        let pred = f.predict(&s, model);
+        if k > 2000 {
+            e_f += (pred - truth(k)).powi(2);
+            e_p += (y_last - truth(k)).powi(2);
+            n += 1;
+        }
+        f.update(&s, model, model, y);
+        y_last = y;
+    }
+    let (rf, rp) = ((e_f / n as f64).sqrt(), (e_p / n as f64).sqrt());
+    assert!(rf < 0.7 * rp, "trend {rf:.3e} persistence {rp:.3e}");
+    let est = f.noise_var.sqrt();
+    assert!(
+        (est / sigma - 1.0).abs() < 0.2,
+        "noise {est:.3e} against {sigma:.1e}"
+    );
+}
+
+#[test]
+fn the_lost_test_fires_only_when_the_adapted_model_is_far_worse() {
+    let s = CorrectionSettings {
+        lost_window: 300,
+        ..Default::default()
+    };
+    let mut t = LostTest::default();
+    let fired = (0..1000).any(|_| t.add(&s, 2e-4, 1e-4, 1e-8));
+    assert!(!fired, "a ratio of 4 in squares is not more than 4");
+    let first = (0..1000).position(|_| t.add(&s, 3e-3, 1e-4, 1e-8));
+    assert!(first.is_some_and(|k| k < 300), "{first:?}");
+    assert_eq!(t, LostTest::default(), "restarts after firing");
+    let mut off = LostTest::default();
+    let s0 = CorrectionSettings {
+        lost_window: 0,
+        ..s
+    };
+    assert!(!(0..1000).any(|_| off.add(&s0, 1.0, 0.0, 0.0)));
+}
+
+#[test]
+fn settings_name_a_bad_field() {
+    let bad = CorrectionSettings {
+        accel: -1.0,
+        ..Default::default()
+    };
+    assert!(bad
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("correction.accel"));
+    let bad = CorrectionSettings {
+        lost_ratio: 1.0,
+        ..Default::default()
+    };
+    assert!(bad
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("lost_ratio"));
+    assert!(CorrectionSettings::default().validate().is_ok());
+}
+
+proptest! {
+    #![proptest_config(crate::proptest_cases(256))]
+    /// Any inputs: no panic, a finite state stays finite or the input is ignored.
+    #[test]
+    fn any_input_keeps_the_state_finite(
+        xs in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, prop_oneof![Just(f64::NAN), -1.0f64..1.0]), 1..200)
+    ) {
+        let s = CorrectionSettings::default();
+        let mut f = Trend::new(&s);
+        for (m, d, y) in xs {
+            let _ = f.predict(&s, m);
+            f.update(&s, m, m + d * 1e-3, y);
+            if f.level.is_finite() {
+                prop_assert!(f.rate.is_finite() && f.noise_var > 0.0 && f.estimate().is_finite());
+            }
+        }
+    }
+}
