@@ -305,6 +305,21 @@ CONTROLLER_PREVIEW_MAX: int
 def controller_settings(preset: str = "default", patch: str | None = None) -> str:
     """A preset's controller settings merged with a JSON patch, validated, as JSON."""
 
+def predict_record(
+    model_json: str,
+    strain: NDArray[np.float64],
+    resistance_ohm: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+    command_a: NDArray[np.float64],
+    n: int,
+    settings_json: str | None = None,
+    preset: str = "default",
+) -> dict[str, Any]:
+    """The predictions of a recorded run (`smactl predict`): `open_loop`, `model`,
+    `one_step`, `n_step`, `temperature_c` (float arrays) and `lost`, `reset` (bool arrays),
+    one element per period. Settings: `correction.mode` (`"bias"` | `"trend"`),
+    `correction.accel`, `noise_samples`, `noise_var0`, `gate`, `lost_window`, `lost_ratio`."""
+
 @final
 class Controller:
     """One actuator's whole control step: thermal estimate, ANPM, LM MPC or PID, safety."""

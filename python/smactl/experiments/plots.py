@@ -264,3 +264,39 @@ def for_curves(
         _finish(ax, "temperature (C)", "strain (%)" if kind == "fod" else "")
     fig.suptitle(title)
     return _save(fig, out)
+
+
+def predictions(
+    t: ArrayLike,
+    measured: ArrayLike,
+    predicted: Mapping[str, ArrayLike],
+    current_a: ArrayLike,
+    *,
+    out: PathLike,
+    title: str = "Predictions of a recorded run",
+    reference: ArrayLike | None = None,
+) -> Path:
+    """`smactl predict`: (a) the measured strain (and the true one, when known) with each
+    predictor's strain, (b) each predictor's error against the reference (the true strain if
+    given, else the measured), (c) the recorded input current."""
+    fig, (a, b, c) = _figure(3, 1, height=8.4, sharex=True)
+    tt, y = _f(t), _f(measured)
+    ref = _f(reference) if _has(reference) else y
+    a.plot(tt, _pct(y), color=_MEASURED, lw=1.2, label="measured")
+    if _has(reference):
+        a.plot(tt, _pct(ref), color=_REF, lw=0.8, label="true")
+    styles = ["--", ":", "-.", (0, (1, 3))]
+    colours = [_NPM, _ANPM, "tab:purple", "tab:gray"]
+    for (name, series), ls, col in zip(predicted.items(), styles, colours, strict=False):
+        if not _has(series):
+            continue
+        a.plot(tt, _pct(series), linestyle=ls, color=col, lw=1.0, label=name)
+        e = _diff(series, ref)
+        b.plot(tt, _pct(e), color=col, lw=0.8, label=f"{name} (RMS {_rms(e):.2e} strain)")
+    a.set_title(title)
+    _finish(a, None, "strain (%)")
+    b.axhline(0.0, color="0.3", lw=0.6)
+    _finish(b, None, "error (% strain)")
+    c.plot(tt, 1000.0 * _f(current_a), color="tab:orange", lw=0.9, label="commanded current")
+    _finish(c, "time (s)", "current (mA)")
+    return _save(fig, out)

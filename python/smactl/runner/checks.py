@@ -90,6 +90,11 @@ class ActuatorState:
     fault_detail: str = ""
     last_t: float = math.nan
     last: dict[str, Any] = field(default_factory=dict)
+    #: Times the adapted model was reset to the offline one (the EKF's divergence or the
+    #: lost-model test), and the last one's time (nan: never) and cause.
+    model_resets: int = 0
+    model_reset_t: float = math.nan
+    model_reset_cause: str = ""
 
 
 @dataclass(frozen=True)

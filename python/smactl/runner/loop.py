@@ -552,10 +552,17 @@ class ControlLoop:
             st.fault = fault
         st.fault_detail = detail
         if out["model_reset"][i]:
+            lost = bool(out["model_lost"][i])
+            st.model_resets += 1
+            st.model_reset_t = t
+            st.model_reset_cause = "model_lost" if lost else "model_diverged"
             self.event(
                 "warning",
-                "model_diverged",
-                "adaptive model diverged: fell back to the offline NPM",
+                st.model_reset_cause,
+                "adaptive model lost (its one-step error far above the open-loop model's): "
+                "reset to the offline NPM"
+                if lost
+                else "adaptive model diverged: fell back to the offline NPM",
                 name,
             )
         values = {"t": t, "mode": self.modes[i], **(inputs or {}), "setpoint": float(setpoint)}

@@ -79,6 +79,11 @@ def _actuators(d: Daemon) -> dict[str, Any]:
             "fault": st.fault,
             "fault_detail": st.fault_detail,
             "latch": _latch(loop.latches.get(name), name),
+            "model_resets": {
+                "count": st.model_resets,
+                "last_t": st.model_reset_t if st.model_resets else None,
+                "cause": st.model_reset_cause or None,
+            },
             "last_clear": d.commands.clears.get(name),
         }
     return acts
