@@ -1332,6 +1332,61 @@ def mpc_solve(p: MpcProblem, t_hold: float = math.nan) -> dict[str, Any]:
     }
 
 
+# ---- correction: the trend output correction ------------------------------------------------
+
+
+def kalata_gains(lam: float) -> tuple[float, float]:
+    """Steady-state alpha-beta gains for the tracking index `lam` (Kalata 1984)."""
+    lam = max(lam, 0.0)
+    r = (4.0 + lam - math.sqrt(8.0 * lam + lam * lam)) / 4.0
+    alpha = 1.0 - r * r
+    return alpha, 2.0 * (2.0 - alpha) - 4.0 * math.sqrt(1.0 - alpha)
+
+
+def trend_filter(
+    y: Sequence[float],
+    model_prior: Sequence[float],
+    model_next: Sequence[float],
+    accel: float = 1e-5,
+    noise_samples: float = 1000.0,
+    noise_var0: float = 1.6e-7,
+    gate: float = 3.0,
+) -> tuple[Array, Array]:
+    """The trend correction written out: `y_hat(k) = y_f + s + clip(m_prior(k) - m(k-1))` at
+    `gate (|s| + sigma)`, then `nu = y - y_hat`, the noise variance's running mean of
+    `dd^2 / 6` (second differences of the measured strain), Kalata's gains for
+    `accel / sigma`, `y_f = y_hat + alpha nu`, `s += beta nu`. Non-finite samples are skipped."""
+    n = len(y)
+    pred, var_out = np.full(n, np.nan), np.full(n, np.nan)
+    level, rate, var, model = math.nan, 0.0, noise_var0, math.nan
+    hist: list[float] = []  # the measured strains the filter has taken, last two kept
+
+    def predict(mp: float) -> float:
+        d = mp - model
+        w = gate * (abs(rate) + math.sqrt(var))
+        d = min(max(d, -w), w) if math.isfinite(d) else 0.0
+        return level + rate + d
+
+    for k in range(n):
+        pred[k] = predict(model_prior[k])
+        yk, mn = y[k], model_next[k]
+        if math.isfinite(yk) and math.isfinite(mn):
+            if not math.isfinite(level):
+                level, model = yk, mn
+                hist = [yk]
+            else:
+                yh = predict(model_prior[k])
+                nu = yk - yh
+                if len(hist) >= 2:
+                    dd = yk - 2.0 * hist[-1] + hist[-2]
+                    var = max(var + (dd * dd / 6.0 - var) / noise_samples, 2.2250738585072014e-308)
+                a, b = kalata_gains(accel / math.sqrt(var))
+                level, rate, model = yh + a * nu, rate + b * nu, mn
+                hist = [*hist[-1:], yk]
+        var_out[k] = var
+    return pred, var_out
+
+
 # ---- pid ------------------------------------------------------------------------------------
 
 

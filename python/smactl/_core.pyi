@@ -320,6 +320,15 @@ def predict_record(
     one element per period. Settings: `correction.mode` (`"bias"` | `"trend"`),
     `correction.accel`, `noise_samples`, `noise_var0`, `gate`, `lost_window`, `lost_ratio`."""
 
+def trend_filter(
+    y: NDArray[np.float64],
+    model_prior: NDArray[np.float64],
+    model_next: NDArray[np.float64],
+    settings_json: str | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The trend output correction alone: per sample the one-step prediction made before
+    `y[k]`, and the noise variance estimate after it (tests' cross-check)."""
+
 @final
 class Controller:
     """One actuator's whole control step: thermal estimate, ANPM, LM MPC or PID, safety."""

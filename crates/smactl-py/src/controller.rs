@@ -392,6 +392,54 @@ fn predict_record<'py>(
     Ok(d)
 }
 
+/// Two float arrays returned together.
+type ArrayPair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// The trend output correction alone (`smactl_core::correction::Trend`) over a sequence:
+/// per sample `k`, the one-step prediction made before `y[k]` from `model_prior[k]`, then the
+/// update with `y[k]` and `model_next[k]` (the model where the next step starts). Returns the
+/// predictions and the noise variance estimate after each sample. `settings_json`: the
+/// `correction` table's keys (JSON), over its defaults.
+#[pyfunction]
+#[pyo3(signature = (y, model_prior, model_next, settings_json=None))]
+fn trend_filter<'py>(
+    py: Python<'py>,
+    y: PyReadonlyArray1<'py, f64>,
+    model_prior: PyReadonlyArray1<'py, f64>,
+    model_next: PyReadonlyArray1<'py, f64>,
+    settings_json: Option<&str>,
+) -> Result<ArrayPair<'py>> {
+    use smactl_core::correction::{CorrectionSettings, Trend};
+    let s: CorrectionSettings = match settings_json {
+        Some(t) => serde_json::from_str(t).map_err(|e| {
+            BindError::from(Error::InvalidInput(format!("controller.correction: {e}")))
+        })?,
+        None => CorrectionSettings::default(),
+    };
+    s.validate()?;
+    let (y, mp, mn) = (
+        y.as_slice()?,
+        model_prior.as_slice()?,
+        model_next.as_slice()?,
+    );
+    if mp.len() != y.len() || mn.len() != y.len() {
+        return Err(BindError::from(Error::InvalidInput(format!(
+            "trend_filter: {} samples, {} and {} model outputs",
+            y.len(),
+            mp.len(),
+            mn.len()
+        ))));
+    }
+    let mut f = Trend::new(&s);
+    let (mut pred, mut var) = (Vec::with_capacity(y.len()), Vec::with_capacity(y.len()));
+    for k in 0..y.len() {
+        pred.push(f.predict(&s, mp[k]));
+        f.update(&s, mp[k], mn[k], y[k]);
+        var.push(f.noise_var);
+    }
+    Ok((PyArray1::from_vec(py, pred), PyArray1::from_vec(py, var)))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {
     m.add_class::<PyController>()?;
     m.add_class::<PyControllerBank>()?;
@@ -401,5 +449,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {
     )?;
     m.add_function(wrap_pyfunction!(controller_settings, m)?)?;
     m.add_function(wrap_pyfunction!(predict_record, m)?)?;
+    m.add_function(wrap_pyfunction!(trend_filter, m)?)?;
     Ok(())
 }
