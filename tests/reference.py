@@ -1351,21 +1351,26 @@ def trend_filter(
     noise_samples: float = 1000.0,
     noise_var0: float = 1.6e-7,
     gate: float = 3.0,
+    adapt_rate: float = 0.01,
+    increment_gain: float = 0.0,
 ) -> tuple[Array, Array]:
-    """The trend correction written out: `y_hat(k) = y_f + s + clip(m_prior(k) - m(k-1))` at
+    """The trend correction written out: `y_hat(k) = y_f + s + g clip(m_prior(k) - m(k-1))` at
     `gate (|s| + sigma)`, then `nu = y - y_hat`, the noise variance's running mean of
-    `dd^2 / 6` (second differences of the measured strain), Kalata's gains for
-    `accel / sigma`, `y_f = y_hat + alpha nu`, `s += beta nu`. Non-finite samples are skipped."""
+    `dd^2 / 6` (second differences of the measured strain), the process noise's log moved by
+    `adapt_rate nu(k) nu(k-1) / E[nu^2]` (300-sample mean, within 1/100..100 x `accel`),
+    Kalata's gains for `accel / sigma`, `y_f = y_hat + alpha nu`, `s += beta nu`. Non-finite
+    samples are skipped."""
     n = len(y)
     pred, var_out = np.full(n, np.nan), np.full(n, np.nan)
     level, rate, var, model = math.nan, 0.0, noise_var0, math.nan
+    acc, nu_prev, nu_ms = accel, 0.0, 0.0
     hist: list[float] = []  # the measured strains the filter has taken, last two kept
 
     def predict(mp: float) -> float:
         d = mp - model
         w = gate * (abs(rate) + math.sqrt(var))
         d = min(max(d, -w), w) if math.isfinite(d) else 0.0
-        return level + rate + d
+        return level + rate + increment_gain * d
 
     for k in range(n):
         pred[k] = predict(model_prior[k])
@@ -1380,7 +1385,13 @@ def trend_filter(
                 if len(hist) >= 2:
                     dd = yk - 2.0 * hist[-1] + hist[-2]
                     var = max(var + (dd * dd / 6.0 - var) / noise_samples, 2.2250738585072014e-308)
-                a, b = kalata_gains(accel / math.sqrt(var))
+                ms = nu_ms + (nu * nu - nu_ms) / 300.0
+                if ms > 0.0:
+                    nu_ms = ms
+                    step = adapt_rate * nu * nu_prev / ms
+                    acc = min(max(math.exp(math.log(acc) + step), accel / 100.0), accel * 100.0)
+                nu_prev = nu
+                a, b = kalata_gains(acc / math.sqrt(var))
                 level, rate, model = yh + a * nu, rate + b * nu, mn
                 hist = [*hist[-1:], yk]
         var_out[k] = var

@@ -61,9 +61,18 @@ def record(model: _core.Model, tmp_path_factory: pytest.TempPathFactory) -> Path
     accel=st.floats(1e-7, 1e-3),
     gate=st.floats(0.5, 10.0),
     noise_samples=st.floats(1.0, 5000.0),
+    adapt_rate=st.sampled_from([0.0, 0.01, 0.1]),
+    increment_gain=st.floats(0.0, 1.0),
 )
 def test_trend_filter_matches_reference(
-    seed: int, n: int, sigma: float, accel: float, gate: float, noise_samples: float
+    seed: int,
+    n: int,
+    sigma: float,
+    accel: float,
+    gate: float,
+    noise_samples: float,
+    adapt_rate: float,
+    increment_gain: float,
 ) -> None:
     rng = np.random.default_rng(seed)
     k = np.arange(n)
@@ -72,7 +81,13 @@ def test_trend_filter_matches_reference(
     y[rng.random(n) < 0.03] = math.nan
     model = truth + 1e-3 + np.where(rng.random(n) < 0.02, rng.normal(0, 3e-3, n), 0.0)
     model_next = model + rng.normal(0, 1e-5, n)
-    cfg = {"accel": accel, "gate": gate, "noise_samples": noise_samples}
+    cfg = {
+        "accel": accel,
+        "gate": gate,
+        "noise_samples": noise_samples,
+        "adapt_rate": adapt_rate,
+        "increment_gain": increment_gain,
+    }
     got, var = _core.trend_filter(y, model, model_next, json.dumps(cfg))
     want, var_ref = ref.trend_filter(y, model, model_next, **cfg)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, equal_nan=True)

@@ -895,7 +895,7 @@ impl Controller {
                 CorrectionMode::Trend => {
                     // Against the model where the MPC's prediction starts (T(k) before the
                     // temperature correction, as the solve below takes it).
-                    let b = s.trend.estimate() - post;
+                    let b = s.trend.base(&cc) - post;
                     if b.is_finite() {
                         s.bias = b.clamp(-cfg.bias_max, cfg.bias_max);
                     }

@@ -14,7 +14,9 @@
 //!   a first-order filter of the model's error with a fixed gain; the prediction is
 //!   `y_model(k+1) + bias(k)`;
 //! - `trend`: a steady-state Kalman filter (an alpha-beta filter) of the strain with the
-//!   model's increment as its input, `y_hat(k+1) = y_f(k) + s(k) + clip(m(k+1) - m(k))`, where
+//!   model's increment as its input, `y_hat(k+1) = y_f(k) + s(k) + g clip(m(k+1) - m(k))`
+//!   (`g` = [`CorrectionSettings::increment_gain`], 0 by default: measured, the model's
+//!   one-period increment is worse than none on the simulated wires), where
 //!   `y_f` is the filtered strain, `s` its rate beyond the model's, `m` the adapted model's
 //!   output, and the clip (at `gate (|s| + sigma)`) drops the model's wipe-out jumps from the
 //!   increment. Measurement `nu = y - y_hat`: `y_f = y_hat + alpha nu`, `s += beta nu`, with
@@ -22,9 +24,10 @@
 //!   tracking index `lambda = accel / sigma` (`accel`: the RMS change of the wire's rate per
 //!   sample beyond the model's, a setting; `sigma`: the strain noise, estimated on line from
 //!   the measured strain's second differences, `E[(y(k) - 2 y(k-1) + y(k-2))^2] = 6 sigma^2`
-//!   when the wire's own acceleration is small against its noise). As an output correction
-//!   of the model, `bias = y_f + s - m(k)`: the MPC's `y_p(k+j) = NPM(T(k+j)) + bias` is then
-//!   the filter's one-step prediction at `j = 1`.
+//!   when the wire's own acceleration is small against its noise); `accel` itself follows the
+//!   innovations' whiteness ([`CorrectionSettings::adapt_rate`]). As an output correction of
+//!   the model, `bias = y_f + g s - m(k)`: the MPC's `y_p(k+j) = NPM(T(k+j)) + bias` is the
+//!   filtered strain carried forward by the model's increments.
 //!
 //! Per step: a handful of flops, no allocation, no panic (non-finite inputs leave the state
 //! unchanged). The state is `Copy` and serde.
@@ -52,9 +55,18 @@ pub enum CorrectionMode {
 pub struct CorrectionSettings {
     /// `bias` (the default: the controller as it was) or `trend`.
     pub mode: CorrectionMode,
-    /// The trend filter's process noise: RMS change per sample of the strain's rate beyond
-    /// the model's increment, strain per sample^2.
+    /// The trend filter's process noise to start from: RMS change per sample of the strain's
+    /// rate beyond the model's increment, strain per sample^2. It then adapts (`adapt_rate`)
+    /// within `[accel / 100, 100 accel]`.
     pub accel: f64,
+    /// How fast `accel` follows the innovations' whiteness: `ln accel += adapt_rate nu(k)
+    /// nu(k-1) / E[nu^2]` per sample (a filter too slow for the wire leaves innovations that
+    /// follow each other, one too fast alternating ones). 0: fixed.
+    pub adapt_rate: f64,
+    /// Weight of the model's increment in the one-step prediction (0 to 1). 0: the filter's
+    /// rate is the whole strain's, and the model's increments enter only beyond the first
+    /// period (the MPC's horizon); 1: the rate is beyond the model's.
+    pub increment_gain: f64,
     /// Time constant of the on-line noise estimate, samples.
     pub noise_samples: f64,
     /// Starting noise variance of the estimate, strain^2 (the camera's 4e-4 RMS).
@@ -77,6 +89,8 @@ impl Default for CorrectionSettings {
         Self {
             mode: CorrectionMode::Bias,
             accel: 1e-5,
+            adapt_rate: 0.01,
+            increment_gain: 0.0,
             noise_samples: 1000.0,
             noise_var0: 1.6e-7,
             gate: 3.0,
@@ -91,6 +105,12 @@ impl CorrectionSettings {
     pub fn validate(&self) -> Result<(), Error> {
         let checks = [
             ("accel", self.accel, self.accel > 0.0),
+            ("adapt_rate", self.adapt_rate, self.adapt_rate >= 0.0),
+            (
+                "increment_gain",
+                self.increment_gain,
+                (0.0..=1.0).contains(&self.increment_gain),
+            ),
             (
                 "noise_samples",
                 self.noise_samples,
@@ -107,6 +127,8 @@ impl CorrectionSettings {
                     match name {
                         "noise_samples" => ">= 1",
                         "lost_ratio" => "> 1",
+                        "adapt_rate" => ">= 0",
+                        "increment_gain" => "in [0, 1]",
                         _ => "> 0",
                     }
                 )));
@@ -115,6 +137,9 @@ impl CorrectionSettings {
         Ok(())
     }
 }
+
+/// Window of the innovations' mean square in the whiteness adaptation, samples.
+pub const WHITENESS_SAMPLES: f64 = 300.0;
 
 /// Kalata's steady-state gains `(alpha, beta)` of the alpha-beta filter for the tracking
 /// index `lambda = sigma_a / sigma_v` (white-acceleration model, one sample).
@@ -137,6 +162,15 @@ pub struct Trend {
     pub rate: f64,
     /// Estimated noise variance, strain^2.
     pub noise_var: f64,
+    /// The process noise in force ([`CorrectionSettings::accel`], adapted).
+    pub accel: f64,
+    /// The last innovation (0 before the second sample).
+    pub nu_prev: f64,
+    /// Running mean square of the innovations (300 samples; from 0, so the first innovations
+    /// adapt at once: on a closed-loop record from cold, starting it at `noise_var0` left the
+    /// start's fast moves to a filter tuned for a still wire, one-step / persistence 0.86
+    /// against 0.67 on the steps).
+    pub nu_ms: f64,
     /// The adapted model's output at the last sample (after its update), `m(k)`.
     #[serde(with = "crate::controller::nan_as_null")]
     pub model: f64,
@@ -155,6 +189,9 @@ impl Trend {
             level: f64::NAN,
             rate: 0.0,
             noise_var: settings.noise_var0,
+            accel: settings.accel,
+            nu_prev: 0.0,
+            nu_ms: 0.0,
             model: f64::NAN,
             y1: f64::NAN,
             y2: f64::NAN,
@@ -167,7 +204,7 @@ impl Trend {
         let d = model_prior - self.model;
         let w = settings.gate * (self.rate.abs() + self.noise_var.sqrt());
         let d = if d.is_finite() { d.clamp(-w, w) } else { 0.0 };
-        self.level + self.rate + d
+        self.level + self.rate + settings.increment_gain * d
     }
 
     /// The measurement `y` at the sample predicted by [`Self::predict`] with `model_prior`;
@@ -202,7 +239,18 @@ impl Trend {
                 self.noise_var = v.max(f64::MIN_POSITIVE);
             }
         }
-        let (alpha, beta) = kalata_gains(settings.accel / self.noise_var.sqrt());
+        let ms = self.nu_ms + (nu * nu - self.nu_ms) / WHITENESS_SAMPLES;
+        if ms.is_finite() && ms > 0.0 {
+            self.nu_ms = ms;
+            let step = settings.adapt_rate * nu * self.nu_prev / ms;
+            let (lo, hi) = (settings.accel / 100.0, settings.accel * 100.0);
+            let a = (self.accel.ln() + step).exp().clamp(lo, hi);
+            if a.is_finite() {
+                self.accel = a;
+            }
+        }
+        self.nu_prev = nu;
+        let (alpha, beta) = kalata_gains(self.accel / self.noise_var.sqrt());
         self.level = y_hat + alpha * nu;
         self.rate += beta * nu;
         self.model = model_post;
@@ -210,11 +258,14 @@ impl Trend {
         self.y1 = y;
     }
 
-    /// The filter's estimate of the next sample before the model's increment, `y_f + s` (NaN
+    /// Where the model's increments start from, `y_f + g s` (`g` the increment gain; NaN
     /// before the first sample): the output correction is this minus the model's output at
-    /// the temperature the prediction starts from.
-    pub fn estimate(&self) -> f64 {
-        self.level + self.rate
+    /// the temperature the prediction starts from, so the MPC's `NPM(T(k+j)) + bias` is the
+    /// filtered strain carried by the model's increments (and by the rate beyond them when
+    /// `g = 1`; with `g = 0` the rate is the whole strain's, which the increments already
+    /// carry).
+    pub fn base(&self, settings: &CorrectionSettings) -> f64 {
+        self.level + settings.increment_gain * self.rate
     }
 }
 

@@ -104,7 +104,7 @@ proptest! {
             let _ = f.predict(&s, m);
             f.update(&s, m, m + d * 1e-3, y);
             if f.level.is_finite() {
-                prop_assert!(f.rate.is_finite() && f.noise_var > 0.0 && f.estimate().is_finite());
+                prop_assert!(f.rate.is_finite() && f.noise_var > 0.0 && f.base(&s).is_finite() && f.accel > 0.0);
             }
         }
     }
