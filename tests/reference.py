@@ -1351,7 +1351,7 @@ def trend_filter(
     noise_samples: float = 1000.0,
     noise_var0: float = 1.6e-7,
     gate: float = 3.0,
-    adapt_rate: float = 0.01,
+    adapt_rate: float = 0.03,
     increment_gain: float = 0.0,
 ) -> tuple[Array, Array]:
     """The trend correction written out: `y_hat(k) = y_f + s + g clip(m_prior(k) - m(k-1))` at

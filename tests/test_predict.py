@@ -7,7 +7,7 @@
   `flexinol_90c`, seed 0) predicting a fresh wire (seed 3) at noise 2e-5 over 200 s of the
   open-loop-random experiment; its one-step prediction (trend correction) against the true
   strain must be at most 0.7 x persistence's and below the open-loop model's, its N2-step
-  (the MPC's horizon) below the open-loop model's (measured: 0.55 / 0.010 / 0.022, see
+  (the MPC's horizon) below the open-loop model's (measured: 0.46 / 0.008 / 0.024, see
   docs/mpc.md);
 - `smactl predict` as a subprocess on a short simulated log, its output read back with the
   `mcap` reader and validated under its own schemas, and its errors;

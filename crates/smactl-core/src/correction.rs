@@ -89,7 +89,7 @@ impl Default for CorrectionSettings {
         Self {
             mode: CorrectionMode::Bias,
             accel: 1e-5,
-            adapt_rate: 0.01,
+            adapt_rate: 0.03,
             increment_gain: 0.0,
             noise_samples: 1000.0,
             noise_var0: 1.6e-7,
