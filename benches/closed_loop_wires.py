@@ -116,20 +116,33 @@ def run_wire(
     return (s.i_min_a, s.i_max_a), rows, steps
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def wire_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options that choose the wires and where their logs go (shared with
+    `prediction_wires.py`)."""
     ap.add_argument("--out", help="folder for the logs (default: a temporary one)")
     ap.add_argument("--wires", default=PRESETS, help="presets and plant files, comma-separated")
     ap.add_argument("--random", type=int, default=0, help="add this many random wires")
     ap.add_argument("--first", type=int, default=0, help="index of the first random wire")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="wires in parallel")
+
+
+def chosen_wires(args: argparse.Namespace) -> list[tuple[str, PlantConfig]]:
+    """The wires `wire_arguments` chose: `(label, plant)` each."""
+    wires = [(w, load_plant(w)) for w in args.wires.split(",") if w]
+    return wires + [
+        (f"random-{k}", random_wire(k)) for k in range(args.first, args.first + args.random)
+    ]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    wire_arguments(ap)
     ap.add_argument("--settings", help="controller settings patch (JSON) for the ANPMPC runs")
     ap.add_argument("--seeds", default="1", help="plant seeds of the experiments (means shown)")
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="wires in parallel")
     args = ap.parse_args()
     seeds = tuple(int(v) for v in args.seeds.split(","))
     out = Path(args.out or tempfile.mkdtemp(prefix="smactl-wires-"))
-    wires = [(w, load_plant(w)) for w in args.wires.split(",") if w]
-    wires += [(f"random-{k}", random_wire(k)) for k in range(args.first, args.first + args.random)]
+    wires = chosen_wires(args)
     t0 = time.perf_counter()
     print("| wire | current range | experiment | ANPMPC | PID | oracle |")
     print("| --- | --- | --- | --- | --- | --- |")

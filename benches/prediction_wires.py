@@ -15,16 +15,15 @@ The numbers in docs/mpc.md ("Predicting a record") come from this script.
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-from closed_loop_wires import PRESETS, random_wire
+from closed_loop_wires import chosen_wires, wire_arguments
 from smactl import experiments, identify
-from smactl.daq.sim import PlantConfig, load_plant
+from smactl.daq.sim import PlantConfig
 from smactl.model.predict import predict
 
 #: The held-out records: (experiment, controller, seconds; None = the whole experiment).
@@ -64,17 +63,12 @@ def run_wire(job: tuple[str, PlantConfig, Path, float, str | None]) -> list[Row]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", help="folder for the logs (default: a temporary one)")
-    ap.add_argument("--wires", default=PRESETS, help="presets and plant files, comma-separated")
-    ap.add_argument("--random", type=int, default=0, help="add this many random wires")
-    ap.add_argument("--first", type=int, default=0, help="index of the first random wire")
+    wire_arguments(ap)
     ap.add_argument("--noise", type=float, default=2e-5, help="strain noise RMS of every run")
     ap.add_argument("--settings", help="controller settings patch (JSON) for the trend rows")
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="wires in parallel")
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="smactl-predict-"))
-    wires = [(w, load_plant(w)) for w in args.wires.split(",") if w]
-    wires += [(f"random-{k}", random_wire(k)) for k in range(args.first, args.first + args.random)]
+    wires = chosen_wires(args)
     t0 = time.perf_counter()
     print(
         "| wire | record | open loop | one-step trend | one-step bias | persistence "

@@ -377,18 +377,22 @@ fn predict_record<'py>(
         .collect();
     let rows = py.detach(|| predict::predict_record(&model, &settings, &record, n))?;
     let d = PyDict::new(py);
-    let col = |f: fn(&predict::Predicted) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
-    d.set_item("open_loop", PyArray1::from_vec(py, col(|p| p.open_loop)))?;
-    d.set_item("model", PyArray1::from_vec(py, col(|p| p.model)))?;
-    d.set_item("one_step", PyArray1::from_vec(py, col(|p| p.one_step)))?;
-    d.set_item("n_step", PyArray1::from_vec(py, col(|p| p.n_step)))?;
-    d.set_item(
-        "temperature_c",
-        PyArray1::from_vec(py, col(|p| p.temperature_c)),
-    )?;
-    let flags = |f: fn(&predict::Predicted) -> bool| rows.iter().map(f).collect::<Vec<bool>>();
-    d.set_item("lost", PyArray1::from_vec(py, flags(|p| p.lost)))?;
-    d.set_item("reset", PyArray1::from_vec(py, flags(|p| p.reset)))?;
+    type Num = fn(&predict::Predicted) -> f64;
+    let numbers: [(&str, Num); 5] = [
+        ("open_loop", |p| p.open_loop),
+        ("model", |p| p.model),
+        ("one_step", |p| p.one_step),
+        ("n_step", |p| p.n_step),
+        ("temperature_c", |p| p.temperature_c),
+    ];
+    for (key, f) in numbers {
+        d.set_item(key, PyArray1::from_vec(py, rows.iter().map(f).collect()))?;
+    }
+    type Flag = fn(&predict::Predicted) -> bool;
+    let flags: [(&str, Flag); 2] = [("lost", |p| p.lost), ("reset", |p| p.reset)];
+    for (key, f) in flags {
+        d.set_item(key, PyArray1::from_vec(py, rows.iter().map(f).collect()))?;
+    }
     Ok(d)
 }
 

@@ -41,18 +41,16 @@ fn the_trend_filter_beats_persistence_on_a_smooth_noisy_strain() {
     }
     let (rf, rp) = ((e_f / n as f64).sqrt(), (e_p / n as f64).sqrt());
     assert!(rf < 0.7 * rp, "trend {rf:.3e} persistence {rp:.3e}");
-    let est = f.noise_var.sqrt();
-    assert!(
-        (est / sigma - 1.0).abs() < 0.2,
-        "noise {est:.3e} against {sigma:.1e}"
-    );
+    let ratio = f.noise_var.sqrt() / sigma;
+    assert!((ratio - 1.0).abs() < 0.2, "noise / truth {ratio:.3}");
 }
 
 #[test]
 fn the_lost_test_fires_only_when_the_adapted_model_is_far_worse() {
+    let base = CorrectionSettings::default();
     let s = CorrectionSettings {
         lost_window: 300,
-        ..Default::default()
+        ..base
     };
     let mut t = LostTest::default();
     let fired = (0..1000).any(|_| t.add(&s, 2e-4, 1e-4, 1e-8));
@@ -70,25 +68,36 @@ fn the_lost_test_fires_only_when_the_adapted_model_is_far_worse() {
 
 #[test]
 fn settings_name_a_bad_field() {
-    let bad = CorrectionSettings {
-        accel: -1.0,
-        ..Default::default()
-    };
-    assert!(bad
-        .validate()
-        .unwrap_err()
-        .to_string()
-        .contains("correction.accel"));
-    let bad = CorrectionSettings {
-        lost_ratio: 1.0,
-        ..Default::default()
-    };
-    assert!(bad
-        .validate()
-        .unwrap_err()
-        .to_string()
-        .contains("lost_ratio"));
-    assert!(CorrectionSettings::default().validate().is_ok());
+    let d = CorrectionSettings::default();
+    let cases = [
+        (CorrectionSettings { accel: -1.0, ..d }, "correction.accel"),
+        (
+            CorrectionSettings {
+                lost_ratio: 1.0,
+                ..d
+            },
+            "lost_ratio",
+        ),
+        (
+            CorrectionSettings {
+                increment_gain: 2.0,
+                ..d
+            },
+            "increment_gain",
+        ),
+        (
+            CorrectionSettings {
+                adapt_rate: f64::NAN,
+                ..d
+            },
+            "adapt_rate",
+        ),
+    ];
+    for (bad, name) in cases {
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains(name), "{e}");
+    }
+    assert!(d.validate().is_ok());
 }
 
 proptest! {

@@ -1,6 +1,8 @@
-"""`smactl predict MODEL LOG`: what a model predicts of a recorded run (the open-loop model,
-the adaptive model one step and N steps ahead, beside persistence), as figures, a log and a
-plot (docs/mpc.md, "Predicting a record")."""
+"""`smactl predict MODEL LOG`: runs MODEL over the recorded input of LOG (a smactl run,
+identification or imported log): the open-loop model, the adaptive model's one-step prediction
+with its output correction and its N-step prediction (N: the MPC's horizon), beside the
+persistence predictor (next = last measured); prints RMS and max errors (in the sensor's unit
+too where the log gives it), writes a log and a plot (docs/mpc.md, "Predicting a record")."""
 
 from __future__ import annotations
 
@@ -61,29 +63,34 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The command's options: flags and their argparse keywords.
+OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
+    (("model",), {"help": "model file (from `smactl identify` or `smactl fit`)"}),
+    (("log",), {"help": "a smactl MCAP log with /sma/ID/state"}),
+    (("--actuator",), {"help": "the actuator (default: the log's only one)"}),
+    (("--out",), {"help": "output log (default: LOG with .predict.mcap; a PNG beside it)"}),
+    (("--force",), {"action": "store_true", "help": "overwrite the output log"}),
+    (
+        ("--settings",),
+        {
+            "help": "controller settings as a JSON patch over the default preset and "
+            'predict\'s own (correction.mode = "trend", correction.lost_window = 300), e.g. '
+            '\'{"correction": {"mode": "bias"}}\''
+        },
+    ),
+    (("--horizon",), {"type": int, "help": "N of the N-step prediction (default: mpc.n2)"}),
+    (("--no-plot",), {"action": "store_true", "help": "no PNG"}),
+    (("--json",), {"help": "write the figures to this JSON file"}),
+)
+
+
 def register(sub: Any) -> None:
     """Adds `smactl predict`."""
     p = sub.add_parser(
         "predict",
         help="predict a recorded run with a model: open loop, one step, N steps, persistence",
-        description="Runs MODEL over the recorded input of LOG (a smactl run, identification "
-        "or imported log): the open-loop model, the adaptive model's one-step prediction with "
-        "its output correction and its N-step prediction (N: the MPC's horizon), beside the "
-        "persistence predictor (next = last measured). Prints RMS and max errors (in the "
-        "sensor's unit too where the log gives it), writes a log and a plot.",
+        description=__doc__.split("\n\n")[0].replace("\n", " "),
     )
-    p.add_argument("model", help="model file (from `smactl identify` or `smactl fit`)")
-    p.add_argument("log", help="a smactl MCAP log with /sma/ID/state")
-    p.add_argument("--actuator", help="the actuator (default: the log's only one)")
-    p.add_argument("--out", help="output log (default: LOG with .predict.mcap)")
-    p.add_argument("--force", action="store_true", help="overwrite the output log")
-    p.add_argument(
-        "--settings",
-        help="controller settings as a JSON patch over the default preset and predict's own "
-        '(correction.mode = "trend", correction.lost_window = 300), e.g. '
-        '\'{"correction": {"mode": "bias"}}\'',
-    )
-    p.add_argument("--horizon", type=int, help="N of the N-step prediction (default: mpc.n2)")
-    p.add_argument("--no-plot", action="store_true", help="no PNG")
-    p.add_argument("--json", help="write the figures to this JSON file")
+    for flags, kwargs in OPTIONS:
+        p.add_argument(*flags, **kwargs)
     p.set_defaults(func=_predict)
