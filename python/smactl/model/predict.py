@@ -34,8 +34,13 @@ from smactl.runlog import ActuatorData, RunData, RunLogError
 Array = np.ndarray
 
 #: The settings `predict` lays over the controller's preset (under the caller's patch): the
-#: trend output correction and the lost-model test on (docs/mpc.md, "Predicting a record").
-PREDICT_PATCH: dict[str, Any] = {"correction": {"mode": "trend", "lost_window": 300}}
+#: trend output correction and the lost-model test on (docs/mpc.md, "Predicting a record"),
+#: and no clamp on the correction within the valid strain range (the controller's 0.01 held a
+#: 3-level model's N-step prediction 1.5e-2 off on its own identification run: 3.1e-3 RMS).
+PREDICT_PATCH: dict[str, Any] = {
+    "correction": {"mode": "trend", "lost_window": 300},
+    "bias_max": 0.2,
+}
 
 #: The output topic (one message per period) and its schema.
 TOPIC = "/predict/{}"
