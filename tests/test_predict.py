@@ -32,7 +32,7 @@ from smactl import _core, experiments, identify
 from smactl.daq.sim import PlantConfig
 from smactl.mcaplog import decode_message
 from smactl.mcaplog.schemas import validate_log
-from smactl.model.predict import PredictError, predict
+from smactl.model.predict import PredictError, predict, summary
 from smactl.runlog import RunData
 
 import reference as ref
@@ -196,3 +196,37 @@ def test_a_lost_model_reset_is_an_event(model: _core.Model, tmp_path: Path) -> N
     )
     events = [e for e in RunData.from_mcap(out).events if e["code"] == "model_lost"]
     assert events and all(e["level"] == "warning" and e["actuator"] for e in events)
+
+
+def test_an_imported_record_gets_the_sensor_unit(model: _core.Model, record: Path) -> None:
+    """A state-only log as `smactl import` writes it (`command_a` and `output_raw`, the
+    sensor's value, on `/sma/ID/state`; no control topic): the errors are given in the
+    sensor's unit too, at the scale the record's own conversion has (here 150 mm per unit
+    strain, 2 mm offset); a log without `output_raw` has strain only."""
+    a = RunData.from_mcap(record).actuator()
+    msgs = []
+    for k in range(len(a.t)):
+        y = float(a.state["strain"][k])
+        msgs.append(
+            (
+                "/sma/wire/state",
+                {
+                    "t": float(a.t[k]),
+                    "strain": y,
+                    "valid": True,
+                    "command_a": float(a.control["command_a"][k]),
+                    "output_raw": 150.0 * y + 2.0,
+                },
+            )
+        )
+    run = RunData.from_messages(msgs, metadata={"run": {"output_unit": "mm"}})
+    p = predict(model, run)
+    assert p.unit is not None and p.unit[0] == "mm"
+    assert p.unit[1] == pytest.approx(1 / 150.0, rel=1e-9)
+    text = summary(p)
+    rms = p.figures()["one_step"]["rms"]
+    assert f"{rms * 150.0:.4g} mm" in text, text
+    plain = RunData.from_messages(
+        [(t, {k: v for k, v in m.items() if k != "output_raw"}) for t, m in msgs]
+    )
+    assert predict(model, plain).unit is None

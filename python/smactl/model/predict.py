@@ -137,6 +137,14 @@ def _command(a: ActuatorData, path: str) -> Array:
     )
 
 
+def _flag(x: Any) -> float:
+    """A logged `valid` as 1 / 0, nan where not logged."""
+    if x is None or isinstance(x, str):
+        return math.nan
+    v = float(x)
+    return v if math.isfinite(v) else math.nan
+
+
 def _logged(v: Array) -> bool:
     return (v.dtype.kind in "fc" and bool(np.any(np.isfinite(v)))) or v.dtype.kind not in "fc"
 
@@ -208,9 +216,9 @@ def predict(
         raise PredictError(f"settings: {e}") from None
     settings = json.loads(text)
     horizon = int(n if n is not None else settings["mpc"]["n2"])
-    valid = a.state.get("valid")
     ok = np.isfinite(strain)
-    valid_b = ok if valid is None or not np.any(np.isfinite(valid)) else (valid == 1) & ok
+    flags = np.array([_flag(x) for x in a.state.get("valid", [])], dtype=float)
+    valid_b = ok if not np.any(np.isfinite(flags)) else (flags == 1) & ok
     try:
         out = _core.predict_record(
             model.to_json(),
