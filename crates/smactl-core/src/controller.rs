@@ -519,8 +519,8 @@ struct ControllerState {
     /// Low-passed temperature correction, K per sample.
     #[serde(default)]
     correction_mean: f64,
-    /// The trend filter of the output correction ([`crate::correction::Trend`]); it runs in
-    /// every mode (its noise estimate serves the lost-model test).
+    /// The trend filter of the output correction ([`crate::correction::Trend`]); it runs when
+    /// it is the correction or the lost-model test is on (its noise estimate serves the test).
     #[serde(default = "fresh_trend")]
     trend: Trend,
     /// The lost-model test's statistics.
@@ -595,10 +595,11 @@ impl ControllerState {
             && (0.0..=s.u_max_a).contains(&self.u_prev)
             && self.bias.abs() <= s.bias_max
             && (1.0 / r..=r).contains(&self.h_scale)
-            && self.correction_mean.is_finite();
+            && self.correction_mean.is_finite()
+            && self.trend.is_valid();
         if !ok {
             return Err(refused(
-                "t_est, u_prev, bias, h_scale or correction_mean out of range",
+                "t_est, u_prev, bias, h_scale, correction_mean or trend out of range",
             ));
         }
         Ok(())
@@ -875,14 +876,19 @@ impl Controller {
         }
 
         // 4. Output correction from the (adapted) model's error at this sample.
+        // The trend filter runs when it is the correction or its noise estimate serves the
+        // lost-model test; otherwise the step costs what it did before it.
+        let trend_used = cc.mode == CorrectionMode::Trend || cc.lost_window > 0;
         if sample_ok {
             let post = s.anpm.predict(&s.memory, t);
-            let next_start = if s.t_est.to_bits() == t.to_bits() {
-                post
-            } else {
-                s.anpm.predict(&s.memory, s.t_est)
-            };
-            s.trend.update(&cc, out.strain_pred, next_start, x.strain);
+            if trend_used {
+                let next_start = if s.t_est.to_bits() == t.to_bits() {
+                    post
+                } else {
+                    s.anpm.predict(&s.memory, s.t_est)
+                };
+                s.trend.update(&cc, out.strain_pred, next_start, x.strain);
+            }
             match cc.mode {
                 CorrectionMode::Bias if cfg.bias_gain > 0.0 => {
                     let err = x.strain - post;

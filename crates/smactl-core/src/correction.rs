@@ -183,6 +183,19 @@ pub struct Trend {
 }
 
 impl Trend {
+    /// Whether the state is one the filter can be in (finite rate, positive finite noise
+    /// variance and process noise, non-negative innovation mean square): checked on a state
+    /// restored from a snapshot.
+    pub fn is_valid(&self) -> bool {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        self.rate.is_finite()
+            && pos(self.noise_var)
+            && pos(self.accel)
+            && self.nu_prev.is_finite()
+            && self.nu_ms.is_finite()
+            && self.nu_ms >= 0.0
+    }
+
     /// A filter that has seen nothing yet.
     pub fn new(settings: &CorrectionSettings) -> Self {
         Self {
@@ -203,7 +216,16 @@ impl Trend {
     pub fn predict(&self, settings: &CorrectionSettings, model_prior: f64) -> f64 {
         let d = model_prior - self.model;
         let w = settings.gate * (self.rate.abs() + self.noise_var.sqrt());
-        let d = if d.is_finite() { d.clamp(-w, w) } else { 0.0 };
+        // Not f64::clamp, which panics on a NaN bound (a state restored from outside).
+        let d = if !d.is_finite() {
+            0.0
+        } else if d > w {
+            w
+        } else if d < -w {
+            -w
+        } else {
+            d
+        };
         self.level + self.rate + settings.increment_gain * d
     }
 

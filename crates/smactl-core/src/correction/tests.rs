@@ -118,3 +118,26 @@ proptest! {
         }
     }
 }
+
+/// A state from outside with NaN or infinite fields: no panic (the clip does not use
+/// `f64::clamp`), and `is_valid` refuses it.
+#[test]
+fn a_broken_state_neither_panics_nor_passes() {
+    let s = CorrectionSettings::default();
+    for (rate, var) in [
+        (f64::NAN, 1e-8),
+        (f64::INFINITY, 1e-8),
+        (0.0, f64::NAN),
+        (0.0, -1.0),
+    ] {
+        let f = Trend {
+            level: 0.02,
+            rate,
+            noise_var: var,
+            ..Trend::new(&s)
+        };
+        let _ = f.predict(&s, 0.03);
+        assert!(!f.is_valid(), "{rate} {var}");
+    }
+    assert!(Trend::new(&s).is_valid());
+}
