@@ -59,7 +59,7 @@ def test_example_documents_every_key():
             assert field.description, f"{model.__name__}.{key} has no description"
             if key == "options":
                 assert "[daq.options]" in text
-            elif key in ("mpc", "ekf", "pid"):
+            elif key in ("mpc", "ekf", "pid", "correction"):
                 assert f"[actuator.{key}]" in text
             else:
                 assert re.search(rf"^#? ?{key} = ", text, re.M), f"{key} missing from example"

@@ -50,6 +50,7 @@ def test_settings_from_the_actuator_table(model_file):
             "mpc": {"preset": "thesis", "n2": 4},
             "ekf": {"enabled": False, "r": 0.01},
             "pid": {"kp": -10.0},
+            "correction": {"mode": "trend", "lost_window": 300},
         },
         period_s=0.01,
     )
@@ -63,6 +64,7 @@ def test_settings_from_the_actuator_table(model_file):
     assert s["adapt"] is False and s["ekf"]["r"] == 0.01 and s["pid"]["kp"] == -10.0
     assert s["mpc"]["n2"] == 4 and s["mpc"]["lambda"] == thesis["mpc"]["lambda"]
     assert s["bias_gain"] == thesis["bias_gain"]
+    assert s["correction"]["mode"] == "trend" and s["correction"]["lost_window"] == 300
     # by default the estimate is cut 15 C under the wire's limit
     cfg = config({"name": "w", "temp_max_c": 110.0})
     s = json.loads(controller_settings(cfg.actuator[0], 0.03, 21.0)[1])

@@ -414,6 +414,11 @@ class ActuatorConfig(_Section):
         default_factory=dict,
         description="`[actuator.pid]`: PID baseline gains, passed to the core (e.g. kp, ki, kd).",
     )
+    correction: dict[String, Scalar] = Field(
+        default_factory=dict,
+        description="`[actuator.correction]`: the output correction and the lost-model test, "
+        'passed to the core (e.g. mode = "trend", lost_window = 300, lost_ratio = 4.0).',
+    )
 
     def estimate_limit_c(self) -> float:
         """Where the estimated temperature is cut: `temp_max_c - temp_margin_c`."""

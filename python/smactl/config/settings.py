@@ -3,10 +3,11 @@ path from defaults to the settings a controller runs with.
 
 The layers, each over the one before, key by key (a table merges into a table, anything else
 replaces): the core's preset (`"default"` or `"thesis"`) <- a settings file (a run's
-`controller.json`) <- the config (`[actuator]` limits and its `[actuator.mpc/ekf/pid]` tables,
-`actuator_patch`) <- the command line (`smactl sim --settings`, `smactl replay --set`). The core
-merges the result over the preset and checks it, naming the bad key (`_core.SmactlError`);
-`resolve` is the only call of `smactl._core.controller_settings` with a patch in the package.
+`controller.json`) <- the config (`[actuator]` limits and its `[actuator.mpc/ekf/pid/correction]`
+tables, `actuator_patch`) <- the command line (`smactl sim --settings`, `smactl replay --set`).
+The core merges the result over the preset and checks it, naming the bad key
+(`_core.SmactlError`); `resolve` is the only call of `smactl._core.controller_settings` with a
+patch in the package.
 """
 
 from __future__ import annotations
@@ -78,8 +79,9 @@ def actuator_patch(
     act: ActuatorConfig, period_s: float, ambient_c: float
 ) -> tuple[str, dict[str, Any]]:
     """(preset, patch) of one actuator's config: the limits from its table and the period, its
-    `[actuator.mpc/ekf/pid]` tables, and the two keys of smactl's own (`mpc.preset` picks the
-    preset, `ekf.enabled` the adaptation). `_core.SmactlError` naming the key for a bad one."""
+    `[actuator.mpc/ekf/pid/correction]` tables, and the two keys of smactl's own (`mpc.preset`
+    picks the preset, `ekf.enabled` the adaptation). `_core.SmactlError` naming the key for a
+    bad one."""
     mpc = dict(act.mpc)
     ekf = dict(act.ekf)
     preset = mpc.pop("preset", "default")
@@ -103,6 +105,8 @@ def actuator_patch(
         patch["ekf"] = ekf
     if act.pid:
         patch["pid"] = dict(act.pid)
+    if act.correction:
+        patch["correction"] = dict(act.correction)
     return preset, patch
 
 
