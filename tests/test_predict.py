@@ -11,15 +11,18 @@
   docs/mpc.md);
 - `smactl predict` as a subprocess on a short simulated log, its output read back with the
   `mcap` reader and validated under its own schemas, and its errors;
-- the daemon's side: a lost-model reset is an `/events` warning `model_lost`.
+- the daemon's side: a lost-model reset is an `/events` warning `model_lost`, and a real
+  daemon's `status` counts them (`model_resets`).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -230,3 +233,33 @@ def test_an_imported_record_gets_the_sensor_unit(model: _core.Model, record: Pat
         [(t, {k: v for k, v in m.items() if k != "output_raw"}) for t, m in msgs]
     )
     assert predict(model, plain).unit is None
+
+
+def test_the_daemon_shows_lost_model_resets(tmp_path: Path) -> None:
+    """A real daemon (sim backend, MPC) with a hair-trigger lost test from its config's
+    `[actuator.correction]`: `status` counts the resets (`model_resets`, cause `model_lost`)
+    and the log has the `/events` warnings."""
+    from daemon_helpers import DaemonProc, make_config, sim_actuator
+
+    sock_dir = Path(tempfile.mkdtemp(prefix="smactl-p-", dir="/tmp"))
+    sock, logs = sock_dir / "s.sock", tmp_path / "logs"
+    act = sim_actuator(
+        identify.default_model_path(),
+        mode="mpc",
+        setpoint=0.02,
+        correction={"lost_window": 1, "lost_ratio": 1.0001},
+    )
+    cfg = make_config(tmp_path / "c.toml", socket_path=sock, log_dir=logs, actuators=[act])
+    d = DaemonProc(cfg, sock)
+    try:
+        d.wait_ready()
+        st = d.wait_until(8.0)
+        resets = st["actuators"]["wire1"]["model_resets"]
+        assert resets["count"] > 0 and resets["cause"] == "model_lost", resets
+        assert 0 < resets["last_t"] <= st["t"]
+    finally:
+        assert d.stop() == 0
+        shutil.rmtree(sock_dir, ignore_errors=True)
+    (log,) = logs.glob("*.mcap")
+    events = [e for e in RunData.from_mcap(log).events if e["code"] == "model_lost"]
+    assert len(events) >= resets["count"]
