@@ -3,7 +3,7 @@
 
 use crate::errors::{BindError, Result};
 use crate::record::{output_columns, output_dict};
-use numpy::{PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use smactl_core::controller::{Controller, ControllerSettings, Mode, Preview, StepInput};
@@ -327,6 +327,123 @@ impl PyControllerBank {
     }
 }
 
+/// The predictions of a recorded run (`smactl_core::predict::predict_record`): arrays
+/// `open_loop`, `model`, `one_step`, `n_step`, `temperature_c` (float) and `lost`, `reset`
+/// (bool), one element per period. The inputs are equal-length arrays; `n` is the N-step
+/// horizon (periods). Releases the GIL.
+#[pyfunction]
+#[pyo3(signature = (model_json, strain, resistance_ohm, valid, command_a, n, settings_json=None, preset="default"))]
+#[allow(clippy::too_many_arguments)]
+fn predict_record<'py>(
+    py: Python<'py>,
+    model_json: &str,
+    strain: PyReadonlyArray1<'py, f64>,
+    resistance_ohm: PyReadonlyArray1<'py, f64>,
+    valid: PyReadonlyArray1<'py, bool>,
+    command_a: PyReadonlyArray1<'py, f64>,
+    n: usize,
+    settings_json: Option<&str>,
+    preset: &str,
+) -> Result<Bound<'py, PyDict>> {
+    use smactl_core::predict::{self, RecordedPeriod};
+    let model = ModelFile::from_json(model_json)?;
+    let base = ControllerSettings::preset(preset)?;
+    let settings = match settings_json {
+        Some(text) => ControllerSettings::from_json_over(&base, text)?,
+        None => base,
+    };
+    let (y, r, v, u) = (
+        strain.as_slice()?,
+        resistance_ohm.as_slice()?,
+        valid.as_slice()?,
+        command_a.as_slice()?,
+    );
+    if r.len() != y.len() || v.len() != y.len() || u.len() != y.len() {
+        return Err(BindError::from(Error::InvalidInput(format!(
+            "predict: {} strains, {} resistances, {} valid flags, {} commands",
+            y.len(),
+            r.len(),
+            v.len(),
+            u.len()
+        ))));
+    }
+    let record: Vec<RecordedPeriod> = (0..y.len())
+        .map(|k| RecordedPeriod {
+            strain: y[k],
+            resistance_ohm: r[k],
+            valid: v[k],
+            command_a: u[k],
+        })
+        .collect();
+    let rows = py.detach(|| predict::predict_record(&model, &settings, &record, n))?;
+    let d = PyDict::new(py);
+    type Num = fn(&predict::Predicted) -> f64;
+    let numbers: [(&str, Num); 5] = [
+        ("open_loop", |p| p.open_loop),
+        ("model", |p| p.model),
+        ("one_step", |p| p.one_step),
+        ("n_step", |p| p.n_step),
+        ("temperature_c", |p| p.temperature_c),
+    ];
+    for (key, f) in numbers {
+        d.set_item(key, PyArray1::from_vec(py, rows.iter().map(f).collect()))?;
+    }
+    type Flag = fn(&predict::Predicted) -> bool;
+    let flags: [(&str, Flag); 2] = [("lost", |p| p.lost), ("reset", |p| p.reset)];
+    for (key, f) in flags {
+        d.set_item(key, PyArray1::from_vec(py, rows.iter().map(f).collect()))?;
+    }
+    Ok(d)
+}
+
+/// Two float arrays returned together.
+type ArrayPair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// The trend output correction alone (`smactl_core::correction::Trend`) over a sequence:
+/// per sample `k`, the one-step prediction made before `y[k]` from `model_prior[k]`, then the
+/// update with `y[k]` and `model_next[k]` (the model where the next step starts). Returns the
+/// predictions and the noise variance estimate after each sample. `settings_json`: the
+/// `correction` table's keys (JSON), over its defaults.
+#[pyfunction]
+#[pyo3(signature = (y, model_prior, model_next, settings_json=None))]
+fn trend_filter<'py>(
+    py: Python<'py>,
+    y: PyReadonlyArray1<'py, f64>,
+    model_prior: PyReadonlyArray1<'py, f64>,
+    model_next: PyReadonlyArray1<'py, f64>,
+    settings_json: Option<&str>,
+) -> Result<ArrayPair<'py>> {
+    use smactl_core::correction::{CorrectionSettings, Trend};
+    let s: CorrectionSettings = match settings_json {
+        Some(t) => serde_json::from_str(t).map_err(|e| {
+            BindError::from(Error::InvalidInput(format!("controller.correction: {e}")))
+        })?,
+        None => CorrectionSettings::default(),
+    };
+    s.validate()?;
+    let (y, mp, mn) = (
+        y.as_slice()?,
+        model_prior.as_slice()?,
+        model_next.as_slice()?,
+    );
+    if mp.len() != y.len() || mn.len() != y.len() {
+        return Err(BindError::from(Error::InvalidInput(format!(
+            "trend_filter: {} samples, {} and {} model outputs",
+            y.len(),
+            mp.len(),
+            mn.len()
+        ))));
+    }
+    let mut f = Trend::new(&s);
+    let (mut pred, mut var) = (Vec::with_capacity(y.len()), Vec::with_capacity(y.len()));
+    for k in 0..y.len() {
+        pred.push(f.predict(&s, mp[k]));
+        f.update(&s, mp[k], mn[k], y[k]);
+        var.push(f.noise_var);
+    }
+    Ok((PyArray1::from_vec(py, pred), PyArray1::from_vec(py, var)))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {
     m.add_class::<PyController>()?;
     m.add_class::<PyControllerBank>()?;
@@ -335,5 +452,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> Result<()> {
         smactl_core::controller::PREVIEW_MAX,
     )?;
     m.add_function(wrap_pyfunction!(controller_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(predict_record, m)?)?;
+    m.add_function(wrap_pyfunction!(trend_filter, m)?)?;
     Ok(())
 }
