@@ -35,10 +35,12 @@ from smactl import _core, experiments, identify
 from smactl.daq.sim import PlantConfig
 from smactl.mcaplog import decode_message
 from smactl.mcaplog.schemas import validate_log
-from smactl.model.predict import PredictError, predict, summary
+from smactl.model.predict import PREDICTORS, PredictError, predict, summary
 from smactl.runlog import RunData
 
 import reference as ref
+
+BENCH = Path(__file__).parent / "data" / "bench"
 
 QUIET_WIRE = PlantConfig(preset="flexinol_90c", params={"strain_noise_rms": 2e-5}, seed=3)
 
@@ -185,8 +187,29 @@ def test_a_log_without_a_current_is_refused_by_name(model: _core.Model, record: 
     run = RunData.from_mcap(record)
     a = run.actuator()
     a.control["command_a"][:] = math.nan
-    with pytest.raises(PredictError, match="no recorded current"):
+    with pytest.raises(PredictError, match="no recorded command in the model's input"):
         predict(model, run)
+
+
+def test_an_imported_pwm_record_is_predicted_by_a_pwm_model(
+    model: _core.Model, tmp_path: Path
+) -> None:
+    """The bench fixtures (tests/data/bench: a PWM duty of 6 V, position in mm) through
+    `smactl import`, then predict: a current model is refused by name, the same model driven by
+    the record's PWM predicts from the record's duty (its `input`)."""
+    from smactl.importing import import_mapping
+    from smactl.model.files import parse_model, with_input
+
+    (rec,) = [r for r in import_mapping(BENCH / "bench_csv.toml", tmp_path) if r.name == "step_1"]
+    run = RunData.from_mcap(rec.path)
+    with pytest.raises(PredictError, match="logs a pwm input, the model is driven by current"):
+        predict(model, run)
+    pwm = parse_model(with_input(model.to_json(), "pwm", 6.0))
+    p = predict(pwm, run)
+    u = run.actuator().state["input"]
+    assert np.array_equal(p.command_a, u, equal_nan=True)  # the command, in the input's unit
+    f = p.figures()
+    assert all(math.isfinite(f[k]["rms"]) for k in PREDICTORS)
 
 
 def test_a_lost_model_reset_is_an_event(model: _core.Model, tmp_path: Path) -> None:

@@ -7,9 +7,10 @@ The per-step numerics are the core's (`smactl._core.predict_record`, `smactl_cor
 here: reading the log, the settings, the figures and the output log.
 
 The log is any smactl log with `/sma/ID/state` (a run, an identification, an imported record):
-the strain from `strain`, the input from the current commanded each period (`command_a` of
-`/sma/ID/control`, or of the state topic in identification and imported logs), the resistance
-and the validity where logged. Errors (`PredictError`) name the file and what it lacks.
+the strain from `strain`, the input commanded each period in the model's input unit
+(`command_a` of `/sma/ID/control`, or of the state topic in identification logs, or an imported
+record's `input` when its input kind is the model's), the resistance and the validity where
+logged. Errors (`PredictError`) name the file and what it lacks.
 """
 
 from __future__ import annotations
@@ -119,21 +120,28 @@ class Prediction:
         return bool(span > 10 * step)
 
 
-def _command(a: ActuatorData, path: str) -> Array:
+def _command(a: ActuatorData, path: str, run: RunData, model: _core.Model) -> Array:
+    """The input commanded each period, in the model's input unit: `command_a` (a run's command
+    in its actuator's unit), else an imported record's `input` when the record's input kind is
+    the model's (a duty for a PWM model, ...)."""
     for cols in (a.control, a.state):
         u = cols.get("command_a")
         if u is not None and np.any(np.isfinite(u)):
             return np.asarray(u, dtype=float)
-    kinds = [k for k in ("input", "input_applied") if np.any(np.isfinite(a.state.get(k, [])))]
+    kind, want = run.run_info.get("input_kind"), model.thermal.input
+    u = a.state.get("input")
+    if u is not None and np.any(np.isfinite(u)) and kind == want:
+        return np.asarray(u, dtype=float)
     hint = (
-        f" (it logs the input as {kinds}, not as a current: a model driven by current cannot "
-        "predict it)"
-        if kinds
+        f" (it logs a {kind} input, the model is driven by {want}: identify a model in the "
+        "record's input kind)"
+        if u is not None and kind is not None
         else ""
     )
     raise PredictError(
-        f"{path}: no recorded current (command_a on /sma/ID/control or /sma/ID/state){hint}; "
-        f"its state has {sorted(k for k, v in a.state.items() if _logged(v))}"
+        f"{path}: no recorded command in the model's input ({want}: command_a on "
+        f"/sma/ID/control or /sma/ID/state, or an imported record's input){hint}; its state "
+        f"has {sorted(k for k, v in a.state.items() if _logged(v))}"
     )
 
 
@@ -209,7 +217,7 @@ def predict(
     strain = np.asarray(a.state["strain"], dtype=float)
     if not np.any(np.isfinite(strain)):
         raise PredictError(f"{path}: actuator {name!r} has no measured strain")
-    command = _command(a, path)
+    command = _command(a, path, run, model)
     try:
         text = settings_json(model, patch)
     except ValueError as e:
