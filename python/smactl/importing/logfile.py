@@ -183,14 +183,7 @@ def write_log(
     ]
     topic = state_topic(actuator)
     output = plan.output.column or f"{plan.output.topic}:{plan.output.field}"
-    sink = McapSink(
-        path,
-        run=meta,
-        attachments=attachments,
-        chunk_size=1 << 20,
-        extra_topics={topic: STATE_SCHEMA},
-        fsync=False,
-    )
+    sink = McapSink.offline(path, meta, attachments, topic, STATE_SCHEMA)
     try:
         for msg in messages(rec):
             sink.write(topic, msg)

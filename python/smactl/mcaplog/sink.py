@@ -101,6 +101,27 @@ class McapSink:
         #: The latest finite `t` written (for messages the logger adds itself).
         self.last_t = 0.0
 
+    @classmethod
+    def offline(
+        cls,
+        path: str | os.PathLike[str],
+        run: Mapping[str, str],
+        attachments: Sequence[LogAttachment],
+        topic: str,
+        schema: dict[str, Any],
+    ) -> McapSink:
+        """A log written at once by a command, not by a running loop (an import, a prediction):
+        `topic` with its own `schema`, 1 MiB chunks, no fsync per chunk (a file cut short is
+        written again by running the command again)."""
+        return cls(
+            path,
+            run=run,
+            attachments=attachments,
+            chunk_size=1 << 20,
+            extra_topics={topic: schema},
+            fsync=False,
+        )
+
     def has_schema(self, topic: str) -> bool:
         """Whether `topic` is a standard one or one of the extra topics."""
         return topic in self._extra or schema_for(topic) is not None

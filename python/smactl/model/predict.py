@@ -281,14 +281,7 @@ def write_log(p: Prediction, model: _core.Model, path: str | os.PathLike[str]) -
         LogAttachment("controller.json", json.dumps(p.settings).encode(), "application/json"),
     ]
     topic = TOPIC.format(p.actuator)
-    sink = McapSink(
-        out,
-        run=meta,
-        attachments=attachments,
-        chunk_size=1 << 20,
-        extra_topics={topic: SCHEMA},
-        fsync=False,
-    )
+    sink = McapSink.offline(out, meta, attachments, topic, SCHEMA)
     try:
         true = p.reference if p.reference_key == "strain_true" else None
         for k in range(len(p.t)):
