@@ -110,6 +110,27 @@ def assert_same_state(anpm: _core.Anpm, r: ref.AnpmReference, rel: float = 1e-9)
             assert_close(anpm.curve_covariance(b, i), r._block(b, i), rel)
 
 
+def guard_tie(got: dict, want: dict, s: dict) -> bool:
+    """Whether the core and the reference decided one update differently only at a guard's
+    exact limit, where rounding may go either way (from there on the filters legitimately
+    differ)."""
+    # The post-fit guard: `tight` puts it at ratio 1, slack 0, so an update that changes
+    # nothing leaves post == before up to rounding.
+    lim = s["max_post_ratio"] * abs(want.get("residual_before", math.nan)) + s["post_slack"]
+    tie = "post_fit_worse" in (got["reason"], want["reason"]) and math.isclose(
+        abs(want.get("innovation_post", math.nan)), lim, rel_tol=1e-9, abs_tol=1e-15
+    )
+    # The wrong-way guard: the prediction after the update lands on the anchor (`after` = 0
+    # against `max_wrong_way` = 0) up to rounding.
+    return tie or (
+        "wrong_way" in (got["reason"], want["reason"])
+        and s.get("max_wrong_way") is not None
+        and math.isclose(
+            want.get("wrong_way_after", math.nan), s["max_wrong_way"], rel_tol=1e-9, abs_tol=1e-15
+        )
+    )
+
+
 history = st.lists(st.floats(20.0, 130.0), min_size=0, max_size=25)
 
 
@@ -132,7 +153,10 @@ def test_one_update_matches_reference(tables, hist, t, dy, kind, iterations):
     y = anpm.predict(t) + dy
     got = anpm.step(t, y)
     want = r.step(t, y)
-    assert (got["status"], got["reason"]) == (want["status"], want["reason"])
+    if (got["status"], got["reason"]) != (want["status"], want["reason"]):
+        assert guard_tie(got, want, s), (got, want)
+        event("post-fit guard tie")
+        return
     event(f"{kind}: {got['status']} {got['reason'] or ''}")
     assert math.isclose(got["y_pred"], want["y_step"], rel_tol=1e-9, abs_tol=1e-12)
     assert math.isclose(got["innovation"], want["innovation"], rel_tol=1e-9, abs_tol=1e-12)
@@ -225,26 +249,7 @@ def test_many_updates_match_reference(tables, temps, kind, seed):
         y = anpm.predict(t) + float(rng.normal(0.0, 2e-3))
         got, want = anpm.step(t, y), r.step(t, y)
         if (got["status"], got["reason"]) != (want["status"], want["reason"]):
-            # Only a tie at the post-fit guard may go either way (`tight` puts it at ratio 1,
-            # slack 0: an update that changes nothing leaves post == before up to rounding);
-            # from there on the two filters legitimately differ.
-            lim = s["max_post_ratio"] * abs(want.get("residual_before", math.nan)) + s["post_slack"]
-            tie = "post_fit_worse" in (got["reason"], want["reason"]) and math.isclose(
-                abs(want["innovation_post"]), lim, rel_tol=1e-9, abs_tol=1e-15
-            )
-            # Likewise at the wrong-way guard: the prediction after the update lands on the
-            # anchor (`after` = 0 against `max_wrong_way` = 0) up to rounding.
-            tie = tie or (
-                "wrong_way" in (got["reason"], want["reason"])
-                and s.get("max_wrong_way") is not None
-                and math.isclose(
-                    want.get("wrong_way_after", math.nan),
-                    s["max_wrong_way"],
-                    rel_tol=1e-9,
-                    abs_tol=1e-15,
-                )
-            )
-            assert tie, (got, want)
+            assert guard_tie(got, want, s), (got, want)
             event("post-fit guard tie")
             return
         assert got["diverged"] == want["diverged"]

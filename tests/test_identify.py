@@ -163,7 +163,7 @@ def test_schedule_properties(
     [
         ("i_min_a", -0.1),
         ("i_max_a", 0.1),  # below i_min_a
-        ("i_max_a", 2.5),
+        ("i_max_a", 7.0),  # above the 6.5 A absolute ceiling
         ("levels", 1),
         ("levels", 65),
         ("levels", 3.5),
