@@ -68,9 +68,11 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
         refused = d.cli("clear", "wire1", "--reason", "too soon")
         assert refused.returncode == 1 and "cause is still present" in refused.stderr
         stale.unlink()
-        # More than two log flushes (log_flush_s 0.5 s) before the kill below: what it asserts
-        # of the first log (both refusals on /events) was flushed before the kill.
-        st = d.wait_until(d.status()["t"] + 1.2)
+        # The loop's time is the readings' and stood still while they were stale: wait for
+        # fresh ones, then for more than two log flushes (log_flush_s 0.5 s), so that what is
+        # asserted below of the killed run's log (both refusals) was flushed before the kill.
+        back = d.wait_until(d.status()["t"] + 1e-6)["t"]
+        st = d.wait_until(back + 1.2)
         act = st["actuators"]["wire1"]
         assert act["fault"] == "sensor_stale" and act["command_a"] == 0.0  # latched
         assert act["latch"]["code"] == "sensor_stale" and "smactl clear" in act["latch"]["clear"]
