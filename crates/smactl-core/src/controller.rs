@@ -606,10 +606,12 @@ impl ControllerState {
             && self.bias.abs() <= s.bias_max
             && (1.0 / r..=r).contains(&self.h_scale)
             && self.correction_mean.is_finite()
-            && self.trend.is_valid();
+            && self.trend.is_valid()
+            && (self.current_cap_a.is_nan() || (0.0..=f64::MAX).contains(&self.current_cap_a));
         if !ok {
             return Err(refused(
-                "t_est, u_prev, bias, h_scale, correction_mean or trend out of range",
+                "t_est, u_prev, bias, h_scale, correction_mean, trend or current_cap_a out of \
+                 range",
             ));
         }
         Ok(())
@@ -1420,6 +1422,21 @@ mod tests {
             assert_eq!(serde_json::to_string(&back).unwrap(), text);
             assert_eq!(back.state.last_setpoint.is_nan(), !step);
         }
+    }
+
+    #[test]
+    fn a_snapshot_with_a_negative_current_cap_is_refused() {
+        // Found by fuzz_props (snapshot_json_is_refused_or_safe at 9,709 cases): a cap of
+        // -9.2e-164 in the text was restored and the next command was -9.2e-164 A.
+        let c = Controller::new(&model(), ControllerSettings::default()).unwrap();
+        let mut doc: serde_json::Value = serde_json::to_value(&c).unwrap();
+        for cap in [serde_json::json!(-9.247949842519291e-164), serde_json::json!(-1.0)] {
+            doc["current_cap_a"] = cap;
+            let e = serde_json::from_value::<Controller>(doc.clone()).unwrap_err();
+            assert!(e.to_string().contains("current_cap_a"), "{e}");
+        }
+        doc["current_cap_a"] = serde_json::json!(0.2);
+        assert!(serde_json::from_value::<Controller>(doc).is_ok());
     }
 
     #[test]
