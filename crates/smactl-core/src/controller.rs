@@ -1430,7 +1430,10 @@ mod tests {
         // -9.2e-164 in the text was restored and the next command was -9.2e-164 A.
         let c = Controller::new(&model(), ControllerSettings::default()).unwrap();
         let mut doc: serde_json::Value = serde_json::to_value(&c).unwrap();
-        for cap in [serde_json::json!(-9.247949842519291e-164), serde_json::json!(-1.0)] {
+        for cap in [
+            serde_json::json!(-9.247949842519291e-164),
+            serde_json::json!(-1.0),
+        ] {
             doc["current_cap_a"] = cap;
             let e = serde_json::from_value::<Controller>(doc.clone()).unwrap_err();
             assert!(e.to_string().contains("current_cap_a"), "{e}");
