@@ -208,18 +208,20 @@ fn plausible(k: usize) -> StepInput {
     }
 }
 
-/// The step's safety contract: a finite command, zero on a fault, never above `u_max_a`, at
-/// least `u_min_a` while closed-loop control runs.
+/// The step's safety contract: a finite command, zero on a fault, never above `u_max_a` nor
+/// above a current cap in force (the ramp after a clear, which may be below `u_min_a`), and
+/// otherwise at least `u_min_a` while closed-loop control runs.
 fn assert_safe(c: &Controller, out: &StepOutput) -> Result<(), TestCaseError> {
     let s = c.settings();
     let u = out.command_a;
+    let cap = c.current_cap(); // NaN: none
     prop_assert!(
-        u.is_finite() && (0.0..=s.u_max_a).contains(&u),
-        "command {u} {out:?}"
+        u.is_finite() && (0.0..=s.u_max_a).contains(&u) && !(u > cap),
+        "command {u} (cap {cap}) {out:?}"
     );
     if out.fault != Fault::None {
         prop_assert_eq!(u, 0.0);
-    } else if c.mode() != Mode::OpenLoop {
+    } else if c.mode() != Mode::OpenLoop && !(cap < s.u_min_a) {
         prop_assert!(u >= s.u_min_a, "command {u} below u_min_a {}", s.u_min_a);
     }
     prop_assert!(c.temperature().is_finite());
