@@ -111,7 +111,9 @@ def test_can_backend_with_emulator_silence_and_garbage(tmp_path: Path, sockdir, 
         assert d.status()["actuators"]["wire1"]["idle"]  # restarted idle: told a current again
         assert d.cli("set", "--current", "0.3").returncode == 0
         t_back = d.status()["t"]
-        d.wait_until(t_back + 0.3)
+        # After a clear the current ramps up from 0 over clear_ramp_s (1 s) from the first
+        # driven period: the set current once the ramp is over.
+        d.wait_until(t_back + 1.0 + 0.3)
         assert d.status()["actuators"]["wire1"]["command_a"] == pytest.approx(0.3)
 
         (ctl / "garbage").touch()  # garbled and foreign frames: counted, never readings
