@@ -216,12 +216,12 @@ fn assert_safe(c: &Controller, out: &StepOutput) -> Result<(), TestCaseError> {
     let u = out.command_a;
     let cap = c.current_cap(); // NaN: none
     prop_assert!(
-        u.is_finite() && (0.0..=s.u_max_a).contains(&u) && !(u > cap),
+        u.is_finite() && (0.0..=s.u_max_a).contains(&u) && (cap.is_nan() || u <= cap),
         "command {u} (cap {cap}) {out:?}"
     );
     if out.fault != Fault::None {
         prop_assert_eq!(u, 0.0);
-    } else if c.mode() != Mode::OpenLoop && !(cap < s.u_min_a) {
+    } else if c.mode() != Mode::OpenLoop && (cap.is_nan() || cap >= s.u_min_a) {
         prop_assert!(u >= s.u_min_a, "command {u} below u_min_a {}", s.u_min_a);
     }
     prop_assert!(c.temperature().is_finite());
