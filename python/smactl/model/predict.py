@@ -135,7 +135,7 @@ def _command(a: ActuatorData, path: str, run: RunData, model: _core.Model) -> Ar
     hint = (
         f" (it logs a {kind} input, the model is driven by {want}: identify a model in the "
         "record's input kind)"
-        if u is not None and kind is not None
+        if u is not None and kind is not None and kind != want
         else ""
     )
     raise PredictError(
