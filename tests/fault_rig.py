@@ -94,8 +94,13 @@ class Rig:
 
     def run_for(self, seconds: float) -> None:
         """Periods for `seconds` of the schedule's time."""
-        end = self.daq.elapsed() + seconds
-        while self.daq.elapsed() < end - 1e-9:
+        self.run_to(self.daq.elapsed() + seconds)
+
+    def run_to(self, t: float) -> None:
+        """Periods until the schedule's time (from the backend's `open`) reaches `t`: a fault
+        that starts at `t` begins in the last of them at the earliest (in real time the rig
+        starts after `open`, so `run_for(t)` would run on into the fault unwatched)."""
+        while self.daq.elapsed() < t - 1e-9:
             self.period()
 
     def run_until(self, done: Callable[[], bool], limit_s: float) -> None:

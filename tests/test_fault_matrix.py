@@ -263,7 +263,7 @@ def _run(tmp_path: Path, row: Row, backend: str) -> Run:
     rig = build(tmp_path, backend, faults, actuator)
     try:
         rig.set(**reference)
-        rig.run_for(warm)
+        rig.run_to(warm)  # to the fault's start: the answer is looked for from there on
         rig.set(**row.step.get(backend, {}))
         if row.breaks is not None:
             BREAKS[row.breaks](rig, row)
