@@ -1392,15 +1392,19 @@ def trend_filter(
     `dd^2 / 6` (second differences of the measured strain), the process noise's log moved by
     `adapt_rate nu(k) nu(k-1) / E[nu^2]` (300-sample mean, within 1/100..100 x `accel`),
     Kalata's gains for `accel / sigma`, `y_f = y_hat + alpha nu`, `s += beta nu`. Non-finite
-    samples are skipped."""
+    samples are skipped; across them the prediction is `y_f + (m_prior(k) - m(last))`, and the
+    first measurement after them restarts the filter there (rate 0, its noise kept)."""
     n = len(y)
     pred, var_out = np.full(n, np.nan), np.full(n, np.nan)
     level, rate, var, model = math.nan, 0.0, noise_var0, math.nan
     acc, nu_prev, nu_ms = accel, 0.0, 0.0
+    missed = 0  # samples without a measurement since the last one (after a gap: restart)
     hist: list[float] = []  # the measured strains the filter has taken, last two kept
 
     def predict(mp: float) -> float:
         d = mp - model
+        if missed > 0:
+            return level + (d if math.isfinite(d) else 0.0)
         w = gate * (abs(rate) + math.sqrt(var))
         d = min(max(d, -w), w) if math.isfinite(d) else 0.0
         return level + rate + increment_gain * d
@@ -1408,9 +1412,11 @@ def trend_filter(
     for k in range(n):
         pred[k] = predict(model_prior[k])
         yk, mn = y[k], model_next[k]
-        if math.isfinite(yk) and math.isfinite(mn):
-            if not math.isfinite(level):
-                level, model = yk, mn
+        if not (math.isfinite(yk) and math.isfinite(mn)):
+            missed += 1 if math.isfinite(level) else 0
+        else:
+            if not math.isfinite(level) or missed > 0:
+                level, rate, nu_prev, model, missed = yk, 0.0, 0.0, mn, 0
                 hist = [yk]
             else:
                 yh = predict(model_prior[k])

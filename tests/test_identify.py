@@ -724,7 +724,8 @@ def test_cli_fit_errors(tmp_path: Path) -> None:
     (tmp_path / "junk.mcap").write_bytes(b"not mcap at all")
     r = _smactl("fit", "junk.mcap", "--out", "m.json", cwd=tmp_path)
     assert r.returncode == 2
+    # Not an identification log, so read as a record: the reader says what the file is not.
     assert r.stderr.strip() == (
-        "smactl: error: junk.mcap: not an identification log (no identify.json attachment; "
-        "run: no experiment)"
+        "smactl: error: junk.mcap: not an MCAP file (starts with b'not mcap', expected "
+        "b'\\x89MCAP0\\r\\n', 15 bytes)"
     )

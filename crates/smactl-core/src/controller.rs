@@ -891,6 +891,9 @@ impl Controller {
         // The trend filter runs when it is the correction or its noise estimate serves the
         // lost-model test; otherwise the step costs what it did before it.
         let trend_used = cc.mode == CorrectionMode::Trend || cc.lost_window > 0;
+        if trend_used && !sample_ok {
+            s.trend.miss();
+        }
         if sample_ok {
             let post = s.anpm.predict(&s.memory, t);
             if trend_used {

@@ -180,6 +180,11 @@ pub struct Trend {
     /// See `y1`.
     #[serde(with = "crate::controller::nan_as_null")]
     pub y2: f64,
+    /// Samples without a valid measurement since the last one: after a gap the filter starts
+    /// again from the next measurement (its rate and level are stale; bridging them sent
+    /// the one-step error after a 0.2 s sensor dropout to 1e-2).
+    #[serde(default)]
+    pub missed: u32,
 }
 
 impl Trend {
@@ -208,6 +213,7 @@ impl Trend {
             model: f64::NAN,
             y1: f64::NAN,
             y2: f64::NAN,
+            missed: 0,
         }
     }
 
@@ -215,6 +221,10 @@ impl Trend {
     /// update at that sample) is `model_prior`; NaN before the first sample.
     pub fn predict(&self, settings: &CorrectionSettings, model_prior: f64) -> f64 {
         let d = model_prior - self.model;
+        if self.missed > 0 {
+            // Across a gap the model's own motion, not the stale rate.
+            return self.level + if d.is_finite() { d } else { 0.0 };
+        }
         let w = settings.gate * (self.rate.abs() + self.noise_var.sqrt());
         // Not f64::clamp, which panics on a NaN bound (a state restored from outside).
         let d = if !d.is_finite() {
@@ -241,12 +251,17 @@ impl Trend {
         y: f64,
     ) {
         if !(y.is_finite() && model_post.is_finite()) {
+            self.miss();
             return;
         }
-        if !self.level.is_finite() {
+        if !self.level.is_finite() || self.missed > 0 {
             self.level = y;
+            self.rate = 0.0;
+            self.nu_prev = 0.0;
             self.model = model_post;
             self.y1 = y;
+            self.y2 = f64::NAN;
+            self.missed = 0;
             return;
         }
         let y_hat = self.predict(settings, model_prior);
@@ -278,6 +293,14 @@ impl Trend {
         self.model = model_post;
         self.y2 = self.y1;
         self.y1 = y;
+    }
+
+    /// A sample without a valid measurement: the filter starts again from the next one
+    /// (see `missed`).
+    pub fn miss(&mut self) {
+        if self.level.is_finite() {
+            self.missed = self.missed.saturating_add(1);
+        }
     }
 
     /// Where the model's increments start from, `y_f + g s` (`g` the increment gain; NaN

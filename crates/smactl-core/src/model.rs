@@ -26,6 +26,10 @@ pub struct CurveFile {
     /// Drive current (A) at which the reversal was made, when identified from a current sweep.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub level_current_a: Option<f64>,
+    /// The rule a curve the data did not hold was derived by (e.g. `scaled_major`, from the
+    /// two major branches; docs/identification.md); absent for a curve fitted on data.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule: Option<String>,
     /// `[iw1, iw2, ib1, ib2, lw1, lw2, b]`.
     pub weights: [f64; 7],
     /// RMS residual of the fit, strain.
@@ -76,6 +80,7 @@ impl ModelFile {
                 .map(|(l, w)| CurveFile {
                     level_c: *l,
                     level_current_a: None,
+                    rule: None,
                     weights: (*w).into(),
                     rms: 0.0,
                     samples: 0,

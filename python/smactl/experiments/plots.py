@@ -20,6 +20,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
+from smactl.model.identify.branches import covered_fraction
+
 #: Resolution of every PNG, dots per inch.
 DPI = 110
 #: Width of every figure, inches (990 px at `DPI`).
@@ -299,4 +301,48 @@ def predictions(
     _finish(b, None, "error (% strain)")
     c.plot(tt, 1000.0 * _f(current_a), color="tab:orange", lw=0.9, label="commanded current")
     _finish(c, "time (s)", "current (mA)")
+    return _save(fig, out)
+
+
+def records_fit(
+    grids: Mapping[str, ArrayLike],
+    cold_c: float,
+    hot_c: float,
+    levels: Mapping[str, Sequence[tuple[float, bool]]],
+    records: Sequence[tuple[str, ArrayLike, ArrayLike, ArrayLike]],
+    *,
+    out: PathLike,
+    title: str = "Fit from records",
+) -> Path:
+    """`smactl fit` on records: (a, b) the part of the Preisach plane (level, temperature) each
+    family's measured branches covered, with the curves' levels (measured filled, derived
+    dotted); (c) each fit record's measured strain against the model's open-loop prediction."""
+    fig = Figure(figsize=(WIDTH_IN, 7.6), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1.0, 1.0])
+    axes = top.subplots(1, 2)
+    ext = (cold_c, hot_c, cold_c, hot_c)
+    for ax, kind in zip(axes, ("foa", "fod"), strict=True):
+        g = np.asarray(grids[kind], dtype=float)
+        ax.imshow(g, origin="lower", extent=ext, cmap="Greens", vmin=0, vmax=1.5, aspect="auto")
+        ax.plot([cold_c, hot_c], [cold_c, hot_c], color="0.4", lw=0.6)
+        for lv, derived in levels.get(kind, []):
+            ax.axhline(lv, color=_NPM if derived else _MEASURED, lw=0.5, ls=":" if derived else "-")
+        ax.set_title(
+            f"{kind.upper()}: covered {100 * covered_fraction(g, kind):.0f} %", fontsize="small"
+        )
+        ax.set_xlabel("temperature (C)")
+        ax.set_ylabel("curve level (C)")
+    ax = bottom.subplots(1, 1)
+    t0 = 0.0
+    for name, t, y, pred in records:
+        tt = _f(t) + t0
+        ax.plot(tt, _pct(y), color=_MEASURED, lw=1.0)
+        ax.plot(tt, _pct(pred), color=_NPM, lw=0.9, ls="--")
+        ax.text(tt[0], float(np.nanmax(_pct(y))), name, fontsize="x-small", va="bottom")
+        t0 = float(tt[-1]) + 1.0
+    ax.plot([], [], color=_MEASURED, label="measured")
+    ax.plot([], [], color=_NPM, ls="--", label="open-loop model")
+    ax.set_title(title, fontsize="small")
+    _finish(ax, "time, records one after another (s)", "strain (%)")
     return _save(fig, out)

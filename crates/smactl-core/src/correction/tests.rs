@@ -141,3 +141,27 @@ fn a_broken_state_neither_panics_nor_passes() {
     }
     assert!(Trend::new(&s).is_valid());
 }
+
+#[test]
+fn after_a_gap_the_filter_starts_again_from_the_next_measurement() {
+    let s = CorrectionSettings::default();
+    let mut f = Trend::new(&s);
+    // The wire and its model rising 1e-4 per sample, then six samples without a measurement.
+    for k in 0..50 {
+        let y = 1e-4 * f64::from(k);
+        f.update(&s, y, y, y);
+    }
+    for _ in 0..6 {
+        f.update(&s, f64::NAN, f64::NAN, f64::NAN);
+    }
+    assert_eq!(f.missed, 6);
+    // Across the gap the prediction moves as the model did (not the stale rate alone).
+    let model = 1e-4 * 56.0;
+    let p = f.predict(&s, model);
+    assert!((p - model).abs() < 2e-5, "{p}");
+    // The next measurement restarts the filter there, whatever the wire did meanwhile.
+    let y = model + 2e-3;
+    f.update(&s, model, model, y);
+    assert_eq!((f.level, f.rate, f.missed), (y, 0.0, 0));
+    assert!(f.is_valid());
+}

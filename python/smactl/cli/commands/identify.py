@@ -1,15 +1,14 @@
-"""`smactl identify` and `smactl fit`: identify a wire into a model file (SPEC section 4).
+"""`smactl identify`: identify a wire into a model file (SPEC section 4).
 
     smactl identify [--config FILE | --backend sim --preset NAME --seed N] [--actuator NAME]
                     [--i-min A] [--i-max A] [--levels N] [--rate A/S] [--dwell S] [--settle S]
                     [--thermal FILE.json] --out MODEL.json [--log LOG.mcap] [--force]
-    smactl fit LOG.mcap --out MODEL.json [--thermal FILE.json] [--force]
 
 `identify` runs the protocol (smactl.model.identify) on the backend, with a progress bar,
 records it to an MCAP log (default: the model's name with `.mcap`) and writes the fitted model.
 A simulated backend runs as fast as the CPU allows; a hardware backend is paced on a monotonic
 clock.
-`fit` refits a recorded identification from the log alone. Errors are one line on stderr.
+`smactl fit` is `smactl.cli.commands.fit`. Errors are one line on stderr.
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from smactl.model.identify import (
     IdentifySettings,
     current_range,
     curve_table,
-    fit_from_log,
     identify,
     thermal_for_plant,
     thermal_for_wire,
@@ -54,7 +52,7 @@ def _number(text: str) -> float:
 
 
 def register(sub: Any) -> None:
-    """Adds `identify` and `fit`."""
+    """Adds `identify`."""
     p = sub.add_parser(
         "identify",
         help="identify a wire: FOR curves, one network each, into a model file",
@@ -107,20 +105,6 @@ def register(sub: Any) -> None:
     p.add_argument("--force", action="store_true", help="overwrite OUT and LOG")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no curve table")
     p.set_defaults(func=cmd_identify)
-
-    f = sub.add_parser(
-        "fit",
-        help="refit a recorded identification (MCAP log) into a model file",
-        description="Rebuilds the curves from an identification log alone and fits the model "
-        "(the same model as the live run, bit for bit, unless --thermal changes the "
-        "temperature model).",
-    )
-    f.add_argument("log", type=Path, help="identification log (MCAP)")
-    f.add_argument("--out", type=Path, required=True, help="model file to write (JSON)")
-    f.add_argument("--thermal", type=Path, help="refit with these thermal parameters (JSON)")
-    f.add_argument("--force", action="store_true", help="overwrite OUT")
-    f.add_argument("--quiet", action="store_true", help="no curve table")
-    f.set_defaults(func=cmd_fit)
 
 
 def _one_line(err: BaseException) -> str:
@@ -278,8 +262,12 @@ def _print_table(model: _core.Model) -> None:
     for r in curve_table(model):
         print(
             f"{r['kind'].upper()} {r['index']:<3} {r['level_c']:8.2f} "
-            f"{r['level_current_a']:8.4f} {r['samples']:7d} {r['rms']:9.2e}"
+            f"{_level(r['level_current_a'])} {r['samples']:7d} {r['rms']:9.2e}"
         )
+
+
+def _level(v: float | None) -> str:
+    return f"{v:8.4f}" if v is not None else f"{'derived':>8}"
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
@@ -351,20 +339,4 @@ def cmd_identify(args: argparse.Namespace) -> int:
     )
     print(f"model: {args.out}\nlog: {log_path}")
     sys.stdout.flush()
-    return 0
-
-
-def cmd_fit(args: argparse.Namespace) -> int:
-    """Runs `smactl fit`."""
-    from smactl.model import ModelError, save_model
-
-    try:
-        _check_output(args.out, args.force, "model file")
-        model = fit_from_log(args.log, thermal=_thermal(args.thermal))
-        save_model(model, args.out)
-    except (IdentifyError, ModelError, _core.SmactlError, OSError) as e:
-        fail(_one_line(e))
-    if not args.quiet:
-        _print_table(model)
-    print(f"fitted {len(curve_table(model))} curves from {args.log}\nmodel: {args.out}")
     return 0

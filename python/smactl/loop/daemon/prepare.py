@@ -19,6 +19,7 @@ from smactl.daq.plugins import check_config
 from smactl.loop.daemon.preflight import system_problems
 from smactl.mcaplog import LogAttachment
 from smactl.model import ModelError, parse_model, with_input
+from smactl.model.identify.thermalfit import estimate_stall
 from smactl.runner import ActuatorSpec
 from smactl.sensing.files import CalibrationFile, CalibrationFileError, loads_calibration
 
@@ -44,6 +45,9 @@ class PreparedActuator:
     spec: ActuatorSpec
     model_bytes: bytes
     model_source: str
+    #: What the daemon says about the model when it starts (`/events` warnings): a
+    #: temperature estimate that cannot move (`estimate_stall`).
+    warnings: tuple[str, ...] = ()
 
     def attachment(self) -> LogAttachment:
         """The model file as the log keeps it (`model/NAME.json`)."""
@@ -162,7 +166,8 @@ def prepare(config: Config) -> list[PreparedActuator]:
             temperature_measured_max_c=act.temp_max_c,
             clear_ramp_s=act.clear_ramp_s,
         )
-        out.append(PreparedActuator(spec, raw, source))
+        stall = estimate_stall(running, act.limits()[1], config.daemon.period_s)
+        out.append(PreparedActuator(spec, raw, source, () if stall is None else (stall,)))
     if problems:
         raise ConfigError(problems, config.source)
     return out

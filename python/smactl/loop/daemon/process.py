@@ -283,6 +283,9 @@ class Daemon:
             + (f"; calibrations: {cals}" if sensors else ""),
             None,
         )
+        for p in prepared:
+            for w in p.warnings:
+                self.log.event(0.0, "warning", "estimate_stalled", w, p.spec.name)
 
     def _shutdown(self) -> None:
         """Zero every output, close the DAQ, the socket and the log (whatever was opened)."""

@@ -17,6 +17,11 @@ documented name; every name below is re-exported here, from the module that does
   the NPM alone (`npm_predict`), a validation run (`random_currents`, `open_loop_run`).
 - `fitting`: the networks and the model (`fit`, `fit_from_log`), the latent-heat search, the
   built-in model, the model's curve table.
+- `records`, `branches`, `fromrecords`: fitting from any recordings (imported records, runs):
+  their first-order branches, the curves the data lack derived from the major branches, the
+  thermal time constant from the strain (`fit_records`).
+- `thermalfit`: the thermal parameters from a measured temperature (`fit_thermal`), and the
+  check that a model's temperature estimate can move (`check_estimate_moves`).
 - `run`: the protocol run on a backend (`run_identification`), recorded and fitted
   (`identify`), on a simulated wire (`identify_simulated`).
 
@@ -33,7 +38,12 @@ from smactl.model.identify.curves import (
     monotone_strain,
     wire_direction,
 )
-from smactl.model.identify.data import IdentificationData, Marker, read_identification_log
+from smactl.model.identify.data import (
+    IdentificationData,
+    Marker,
+    is_identification_log,
+    read_identification_log,
+)
 from smactl.model.identify.errors import IdentifyError
 from smactl.model.identify.fitting import (
     LATENT_CANDIDATES,
@@ -133,6 +143,7 @@ __all__ = [
     "fit_temperatures",
     "identify",
     "identify_simulated",
+    "is_identification_log",
     "load_default_model",
     "marker_topic",
     "monotone_strain",

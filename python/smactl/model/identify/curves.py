@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy.optimize import isotonic_regression
@@ -93,16 +94,26 @@ def extract_curves(
     return curves
 
 
-def wire_direction(curves: Sequence[CurveData]) -> float:
+class Curve(Protocol):
+    """What `wire_direction` reads of a curve or a branch."""
+
+    temperature_c: np.ndarray
+    strain: np.ndarray
+
+
+def wire_direction(curves: Sequence[Curve]) -> float:
     """-1 if the wire's strain falls as it heats (a wire that contracts, every SMA actuator
-    under a bias load), +1 if it rises: the sign of the strain's change against the
-    temperature's over all curves together, each curve end to end."""
-    votes = sum(
-        float(np.sign((c.strain[-1] - c.strain[0]) * (c.temperature_c[-1] - c.temperature_c[0])))
+    under a bias load), +1 if it rises: the sign of the strain's change along the temperature's
+    direction over all curves together, each curve end to end, weighted by how far it moved
+    (the curves that only expand with the temperature, below or above the transformation, must
+    not outvote the ones that transform: on a 0.1 mm wire they did, and every curve was
+    flattened)."""
+    moved = sum(
+        float((c.strain[-1] - c.strain[0]) * np.sign(c.temperature_c[-1] - c.temperature_c[0]))
         for c in curves
         if len(c.strain) >= 2
     )
-    return -1.0 if votes <= 0 else 1.0
+    return -1.0 if moved <= 0 else 1.0
 
 
 def monotone_strain(c: CurveData, direction: float) -> np.ndarray:

@@ -222,3 +222,16 @@ def _check_temperatures(p: Path, data: IdentificationData, assumed: str) -> None
             f"thermal model's ({again[bad]}): the log was not written by this identification"
             + assumed
         )
+
+
+def is_identification_log(path: str | Path) -> bool:
+    """Whether `path` is a recorded identification (its `run` metadata's experiment, or its
+    `identify.json` attachment), which `fit_from_log` refits; False for any other log (and
+    for a file that cannot be read: the caller's reader says why)."""
+    try:
+        contents = read_log(path)
+    except Exception:
+        return False
+    if contents.metadata.get("run", {}).get("experiment") == EXPERIMENT:
+        return True
+    return ATTACHMENT in contents.attachments
