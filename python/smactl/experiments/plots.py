@@ -319,8 +319,8 @@ def records_fit(
     dotted); (c) each fit record's measured strain against the model's open-loop prediction."""
     fig = Figure(figsize=(WIDTH_IN, 7.6), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    top, bottom = fig.subfigures(2, 1, height_ratios=[1.0, 1.0])
-    axes = top.subplots(1, 2)
+    grid = fig.add_gridspec(2, 2)
+    axes = [fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])]
     ext = (cold_c, hot_c, cold_c, hot_c)
     for ax, kind in zip(axes, ("foa", "fod"), strict=True):
         g = np.asarray(grids[kind], dtype=float)
@@ -333,7 +333,7 @@ def records_fit(
         )
         ax.set_xlabel("temperature (C)")
         ax.set_ylabel("curve level (C)")
-    ax = bottom.subplots(1, 1)
+    ax = fig.add_subplot(grid[1, :])
     t0 = 0.0
     for name, t, y, pred in records:
         tt = _f(t) + t0

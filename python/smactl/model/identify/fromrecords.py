@@ -10,11 +10,13 @@ steps, ramps, partial or repeated reversal curves, random input, in any input ki
    major branches by the scaled-major rule (`derived_weights`): the branch from a reversal at
    `T_r` is the major branch of its direction scaled to run from the reversal point to where
    the major loop closes, `y(T) = y_r + b (f(T) - f(T_r))` with `b` chosen so that it ends on the
-   major loop (FOA: `b = (f_desc(T_r) - y_hot) / (f_asc(T_r) - y_hot)`; FOD: the same with the
-   roles and the cold end swapped), clipped to [0, 1]. The networks' output is linear, so a
-   derived curve is the major network with its output weights times `b`: exact, not refitted.
-   Each derived curve says `rule = "scaled_major"` in the model file; `provenance.form` says
-   how many of each family were measured and derived.
+   major loop where it was measured (FOA: `b = (f_desc(T_hot) - f_desc(T_r)) / (f_asc(T_hot) -
+   f_asc(T_r))`, from the reversal on the descending branch to the top; FOD: `b = (f_asc(T_cold)
+   - f_asc(T_r)) / (f_desc(T_cold) - f_desc(T_r))`, down to the rest), clipped to [0, 1]. The
+   networks' output is linear, so a derived curve is the major network with its output
+   weights times `b`: exact, not refitted. Each derived curve says `rule = "scaled_major"`
+   in the model file; `provenance.form` says how many of each family were measured and
+   derived.
 4. **With a measured temperature** in any record, h0, h2, the mass and the latent heat are
    fitted to it first (`thermalfit.fit_thermal`). **From strain alone** the thermal time
    constant `m c_p / (h A l)` is fitted (the mass moved, the heating gain kept) jointly with
@@ -163,14 +165,23 @@ def derived_weights(
 ) -> list[float]:
     """The scaled-major rule (module doc, 3.): the weights of the curve of family `kind` at
     `level_c`, from the major ascending (`w_asc`) and descending (`w_desc`) networks."""
-    f_asc = lambda t: _core.mlp_value(list(w_asc), t)  # noqa: E731
-    f_desc = lambda t: _core.mlp_value(list(w_desc), t)  # noqa: E731
+
+    def f_asc(t: float) -> float:
+        return _core.mlp_value(list(w_asc), t)
+
+    def f_desc(t: float) -> float:
+        return _core.mlp_value(list(w_desc), t)
+
+    # b = (where the major loop closes - the reversal point) / (the base curve's own travel
+    # there): the loop closes at the measured ends, the top of the descending branch and the
+    # rest the ascending one starts from (the other ends are extrapolated where a record ended
+    # before the wire had cooled).
     if kind == "foa":
-        end = f_asc(hot_c)
-        num, den, base = f_desc(level_c) - end, f_asc(level_c) - end, w_asc
+        num = f_desc(hot_c) - f_desc(level_c)
+        den, base = f_asc(hot_c) - f_asc(level_c), w_asc
     else:
-        end = f_desc(cold_c)
-        num, den, base = f_asc(level_c) - end, f_desc(level_c) - end, w_desc
+        num = f_asc(cold_c) - f_asc(level_c)
+        den, base = f_desc(cold_c) - f_desc(level_c), w_desc
     b = num / den if abs(den) > 1e-12 else 0.0
     b = min(1.0, max(0.0, b)) if math.isfinite(b) else 0.0
     w = [float(x) for x in base]
