@@ -36,6 +36,7 @@ from smactl.model.identify.errors import IdentifyError
 from smactl.model.identify.openloop import check_rms, check_rows
 from smactl.model.identify.schedule import IdentifySettings
 from smactl.model.identify.thermal import with_latent_heat
+from smactl.model.identify.thermalfit import estimate_stall
 
 #: The latent heats `fit` tries, as multiples of the thermal model's.
 LATENT_CANDIDATES = (0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 4.0 / 3.0)
@@ -106,7 +107,11 @@ def fit(
         "chosen_j_per_g": chosen.latent_heat_j_per_g,
     }
     prov = {**(provenance or {}), "latent_heat": search}
-    return _fit_with(data, chosen, prov, workers, temps)
+    model = _fit_with(data, chosen, prov, workers, temps)
+    stall = estimate_stall(model, data.settings.i_max_a, data.settings.ts)
+    if stall is not None:
+        raise IdentifyError(f"the fitted model is refused: {stall}")
+    return model
 
 
 def _fit_with(
