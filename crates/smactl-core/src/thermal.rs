@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 /// Highest supply voltage a PWM drive may declare, V: beyond any bench heating a Nitinol wire
 /// (and the absolute bound of the config's `supply_v`).
-pub const SUPPLY_MAX_V: f64 = 1000.0;
+pub const SUPPLY_MAX_V: f64 = 100.0;
 
 /// What the controller's command `u` is: the electrical input of the wire's driver.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]

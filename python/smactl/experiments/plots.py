@@ -277,10 +277,12 @@ def predictions(
     out: PathLike,
     title: str = "Predictions of a recorded run",
     reference: ArrayLike | None = None,
+    input_kind: str = "current",
 ) -> Path:
     """`smactl predict`: (a) the measured strain (and the true one, when known) with each
     predictor's strain, (b) each predictor's error against the reference (the true strain if
-    given, else the measured), (c) the recorded input current."""
+    given, else the measured), (c) the recorded input (`input_kind`: current in mA, a PWM
+    duty in %, a voltage in V, a power in W)."""
     fig, (a, b, c) = _figure(3, 1, height=8.4, sharex=True)
     tt, y = _f(t), _f(measured)
     ref = _f(reference) if _has(reference) else y
@@ -299,9 +301,19 @@ def predictions(
     _finish(a, None, "strain (%)")
     b.axhline(0.0, color="0.3", lw=0.6)
     _finish(b, None, "error (% strain)")
-    c.plot(tt, 1000.0 * _f(current_a), color="tab:orange", lw=0.9, label="commanded current")
-    _finish(c, "time (s)", "current (mA)")
+    scale, label, unit = INPUT_AXIS.get(input_kind, (1.0, f"commanded {input_kind}", ""))
+    c.plot(tt, scale * _f(current_a), color="tab:orange", lw=0.9, label=label)
+    _finish(c, "time (s)", f"{label.removeprefix('commanded ')} ({unit})" if unit else label)
     return _save(fig, out)
+
+
+#: How an input kind is drawn: scale, legend, unit.
+INPUT_AXIS = {
+    "current": (1000.0, "commanded current", "mA"),
+    "pwm": (100.0, "commanded duty", "%"),
+    "voltage": (1.0, "commanded voltage", "V"),
+    "power": (1.0, "commanded power", "W"),
+}
 
 
 def records_fit(

@@ -78,10 +78,18 @@ def register(sub: Any) -> None:
         "protocol (defaults: the thesis's; the current range carried to the wire's thermal "
         "model, see docs/identification.md)"
     )
-    prot.add_argument("--i-min", type=_number, help="lowest current, A (default 0.15)")
-    prot.add_argument("--i-max", type=_number, help="highest current, A (default 0.5)")
+    prot.add_argument(
+        "--i-min",
+        type=_number,
+        help="lowest input, in its unit (A for current, the default 0.15; a duty, V or W)",
+    )
+    prot.add_argument(
+        "--i-max", type=_number, help="highest input, in its unit (default 0.5 A for current)"
+    )
     prot.add_argument("--levels", type=_integer, help="curves per family (default 13)")
-    prot.add_argument("--rate", type=_number, help="ramp rate, A/s (default 0.005)")
+    prot.add_argument(
+        "--rate", type=_number, help="ramp rate, the input's unit per s (default 0.005 A/s)"
+    )
     prot.add_argument("--dwell", type=_number, help="hold at each reversal, s (default 0)")
     prot.add_argument("--settle", type=_number, help="hold after each curve, s (default 30)")
     prot.add_argument("--ts", type=_number, help="sample period, s (default: config, else 0.03)")

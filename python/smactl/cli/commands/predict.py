@@ -56,6 +56,7 @@ def _predict(args: argparse.Namespace) -> int:
             out=png,
             reference=ref,
             title=f"{Path(p.source).name}: {p.actuator}",
+            input_kind=model.thermal.input,
         )
         print(f"plot: {png}")
     if args.json:

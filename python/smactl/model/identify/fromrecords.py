@@ -116,7 +116,13 @@ class RecordsFit:
 
 
 def _temps(th: _core.ThermalParams, recs: Sequence[Recording]) -> list[np.ndarray]:
-    return [estimate_temperatures(th, r.ts, r.applied, r.resistance_ohm) for r in recs]
+    """Each record's temperature estimate; with latent heat, taken from the measured strain
+    (as `fit_temperatures` does: there is no model yet)."""
+    latent = th.latent_heat_j_per_g > 0.0
+    return [
+        estimate_temperatures(th, r.ts, r.applied, r.resistance_ohm, r.strain if latent else None)
+        for r in recs
+    ]
 
 
 def _cut(
