@@ -327,3 +327,30 @@ def test_the_daemon_says_so_when_it_loads_such_a_model(tmp_path: Path) -> None:
     assert len(p.warnings) == 1 and "stalls" in p.warnings[0]
     default = validate_config({"daq": {"backend": "sim"}, "actuator": [{"name": "w"}]})
     assert prepare(default)[0].warnings == ()
+
+
+def _steps_record(name: str, levels: list[float], ts: float = 0.03) -> Recording:
+    """The fixture wire driven from rest up to each duty of `levels` for 1.5 s (the heating
+    cut short: partial curves) and back to rest for 6 s, measured strain only."""
+    up, down = round(1.5 / ts), round(6.0 / ts)
+    duty = np.concatenate([np.r_[np.full(up, d), np.zeros(down)] for d in levels])
+    plant = _core.Plant(params=fx.plant_params(), seed=1)
+    y = np.array([plant.step(float(u), ts, "pwm", fx.SUPPLY_V)["strain_true"] for u in duty])
+    n = duty.size
+    nan = np.full(n, math.nan)
+    return Recording(
+        name, name, ts, "pwm", fx.SUPPLY_V, False, np.arange(n) * ts, duty, y, nan, nan.copy()
+    )
+
+
+def test_partial_and_repeated_reversal_curves_are_fitted_as_curves() -> None:
+    recs = [_steps_record("a", [0.3, 0.22, 0.26]), _steps_record("b", [0.26, 0.3, 0.22])]
+    th = thermal_for_wire(fx.DIAMETER_M, fx.LENGTH_M, 0.0).with_input("pwm", fx.SUPPLY_V)
+    fit = fit_records(recs, th, RecordsFitSettings(time_constant=False, starts=2))
+    fod = [b for b in fit.branches if b.kind == "fod"]
+    # Three step heights, each run twice: three FOD curves, each pooled from both records, at
+    # the duty that heated it.
+    assert len(fod) == 3 and all(sorted(b.records) == ["a", "b"] for b in fod), fod
+    assert sorted(round(b.level_input, 6) for b in fod) == [0.22, 0.26, 0.3]
+    assert fit.form["fod"]["measured"] == 3
+    assert max(fit.open_loop_rms.values()) < 2e-3, fit.open_loop_rms

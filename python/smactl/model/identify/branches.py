@@ -42,7 +42,7 @@ class Branch:
     k_end: int
     temperature_c: np.ndarray
     strain: np.ndarray
-    #: The input at its turning point (its level in the input's unit).
+    #: The input that brought the wire to its turning point (its level in the input's unit).
     level_input: float
     #: The records pooled into it (one for a branch as found).
     records: tuple[str, ...] = ()
@@ -108,7 +108,7 @@ def find_branches(
         if keep.sum() < 2:
             continue
         kind = "foa" if rising else "fod"
-        u = float(applied[b]) if not rising else float(applied[min(a + 1, applied.size - 1)])
+        u = float(applied[a])  # the input that brought the wire to the turning point
         out.append(Branch(kind, record, start, major, a, b, t[keep], y[keep], u, (record,)))
     return out
 
