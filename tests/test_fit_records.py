@@ -354,3 +354,70 @@ def test_partial_and_repeated_reversal_curves_are_fitted_as_curves() -> None:
     assert sorted(round(b.level_input, 6) for b in fod) == [0.22, 0.26, 0.3]
     assert fit.form["fod"]["measured"] == 3
     assert max(fit.open_loop_rms.values()) < 2e-3, fit.open_loop_rms
+
+
+def _sagging_supply_csv(folder: Path) -> Path:
+    """A random-duty record of the fixture wire on a supply that sags under load (6 V idle,
+    `Vs = 6 (1 - 0.6 D)`), logged every 10 ms with the supply, and its mapping (with and
+    without the `[supply]` channel)."""
+    rng = np.random.default_rng(7)
+    dt = 0.01
+    duty = np.zeros(round(16.0 / dt))
+    k = round(1.0 / dt)
+    while k < duty.size:
+        hold = round(rng.uniform(0.3, 1.5) / dt)
+        duty[k : k + hold] = rng.uniform(0.0, 0.3)
+        k += hold
+    supply = fx.SUPPLY_V * (1.0 - 0.6 * duty)
+    plant = _core.Plant(params=fx.plant_params(), seed=1)
+    strain = [
+        plant.step(float(d), dt, "pwm", float(v))["strain_true"]
+        for d, v in zip(duty, supply, strict=True)
+    ]
+    # Sample k is the wire after step k: the position logger's stamp is (k + 1) dt.
+    rows = [
+        f"{k * dt:.3f},{d:.4f},{v:.4f},{(0.012 - fx.LENGTH_M * y) * 1e3:.5f}"
+        for k, (d, v, y) in enumerate(zip(duty, supply, strain, strict=True))
+    ]
+    (folder / "sag.csv").write_text("t_s,duty,supply_v,position_mm\n" + "\n".join(rows) + "\n")
+    base = (
+        'period_s = 0.03\nactuator = "wire"\nfile = "sag.csv"\n[time]\ncolumn = "t_s"\n'
+        '[input]\ncolumn = "duty"\nkind = "pwm"\nunit = "fraction"\nsupply_v = 6.0\n'
+        '[output]\ncolumn = "position_mm"\nquantity = "position"\nunit = "mm"\nsign = -1\n'
+        'gauge_length_m = 0.15\nzero = "first"\nzero_strain = 0.0447\n'
+        '[[record]]\nname = "sag"\n'
+    )
+    (folder / "plain.toml").write_text(base)
+    (folder / "supply.toml").write_text(base + '[record.supply]\ncolumn = "supply_v"\n')
+    return folder
+
+
+def test_a_logged_supply_corrects_each_periods_power(
+    fitted: dict[str, Any], tmp_path: Path
+) -> None:
+    folder = _sagging_supply_csv(tmp_path)
+    rms = {}
+    for name in ("plain", "supply"):
+        out = tmp_path / name
+        assert main(["import", str(folder / f"{name}.toml"), "--out", str(out)]) == 0
+        state = RunData.from_mcap(out / "sag.mcap").actuator().state
+        logged = state.get("supply_v")
+        assert (logged is not None and bool(np.any(np.isfinite(logged)))) == (name == "supply")
+        rms[name] = _predict(fitted["model"], out / "sag.mcap", tmp_path)["open_loop"]["rms"]
+    # The model knows a 6 V supply; the sag takes up to 18 % of it (a third of the power).
+    assert rms["supply"] < 0.5 * rms["plain"], rms
+    recs = read_recordings([tmp_path / "supply" / "sag.mcap"])
+    duty = RunData.from_mcap(tmp_path / "supply" / "sag.mcap").actuator().state["input_applied"]
+    ok = np.isfinite(duty) & (duty > 0)
+    assert np.all(recs[0].applied[ok] < duty[ok])  # the same power on 6 V: a smaller duty
+
+
+def test_a_supply_channel_is_for_a_pwm_input_only(tmp_path: Path, capsys: Any) -> None:
+    folder = _sagging_supply_csv(tmp_path)
+    text = (folder / "supply.toml").read_text().replace('kind = "pwm"', 'kind = "voltage"')
+    text = text.replace('unit = "fraction"\nsupply_v = 6.0', 'unit = "V"')
+    (folder / "bad.toml").write_text(text)
+    with pytest.raises(SystemExit):
+        main(["import", str(folder / "bad.toml"), "--out", str(tmp_path / "bad")])
+    err = capsys.readouterr().err
+    assert "record[0].supply" in err and "a supply is for a pwm input, not voltage" in err, err

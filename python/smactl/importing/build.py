@@ -96,6 +96,8 @@ class ImportedRecord:
     zero_reference: float | None
     sources: list[SourceFile] = field(default_factory=list)
     rates_hz: dict[str, float] = field(default_factory=dict)
+    #: A logged PWM supply, V, averaged over the period from `t_k` (as `input`).
+    supply_v: np.ndarray | None = None
 
     @property
     def valid(self) -> np.ndarray:
@@ -305,6 +307,11 @@ def build_record(
         i, v = measured["current"], measured["voltage"]
         with np.errstate(invalid="ignore", divide="ignore"):
             resistance = np.where(np.abs(i) > 1e-9, v / i, np.nan)
+    supply = None
+    if plan.supply is not None:
+        supply = (
+            period_average(series["supply"], tk, ts) * MEASURED_FACTORS["supply"][plan.supply.unit]
+        )
     temperature = None
     if plan.temperature is not None:
         temperature = interpolate(series["temperature"], tk) + temperature_offset(plan.temperature)
@@ -322,6 +329,7 @@ def build_record(
         voltage_v=measured.get("voltage"),
         resistance_ohm=resistance,
         temperature_c=temperature,
+        supply_v=supply,
         strain_map=(a, b if ref is None else b - ref + plan.output.zero_strain),
         zero_reference=ref,
         sources=[SourceFile.of(p) for p in by_file],

@@ -68,6 +68,10 @@ STATE_SCHEMA: dict[str, Any] = extended_schema(
             "left out where the recording has none)"
         ),
         "input_applied": _num("the same over the period before t (left out if not recorded)"),
+        "supply_v": _num(
+            "pwm: the logged supply voltage from t to t + period, averaged [V] (left out where "
+            "not logged; the model's supply is run metadata supply_v)"
+        ),
         "output_raw": _num(
             "the output as its sensor gave it, in its own unit (metadata output_unit), at t "
             "(left out where invalid)"
@@ -101,6 +105,7 @@ def messages(rec: ImportedRecord) -> list[dict[str, Any]]:
         "voltage_v": _column(rec.voltage_v, n),
         "resistance_ohm": _column(rec.resistance_ohm, n),
         "temperature_measured_c": _column(rec.temperature_c, n),
+        "supply_v": _column(rec.supply_v, n),
     }
     valid = rec.valid.tolist()
     current = rec.input_kind == "current"

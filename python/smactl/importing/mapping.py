@@ -93,7 +93,15 @@ EXTENSIONS: dict[str, str] = {
     ".mcap": "mcap",
 }
 #: The channel tables, in the order they are reported.
-CHANNELS: tuple[str, ...] = ("time", "input", "output", "current", "voltage", "temperature")
+CHANNELS: tuple[str, ...] = (
+    "time",
+    "input",
+    "output",
+    "current",
+    "voltage",
+    "temperature",
+    "supply",
+)
 #: Largest strain a re-zeroed record may be set to (the config's STRAIN_LIMIT).
 _STRAIN_LIMIT = 0.1
 
@@ -181,7 +189,11 @@ class InputSpec(_KindUnits):
         description="current: A, mA; voltage: V, mV; pwm: fraction (a duty 0-1), %; power: W, mW."
     )
     supply_v: Number | None = Field(
-        None, gt=0.0, le=1000.0, description="pwm: the supply voltage the PWM switches, V."
+        None,
+        gt=0.0,
+        le=100.0,
+        description="pwm: the supply voltage the PWM switches, V (the model's; a logged "
+        "`[supply]` channel corrects each period to it).",
     )
 
     @model_validator(mode="after")
@@ -279,6 +291,12 @@ class VoltageSpec(ChannelSpec):
     unit: Literal["V", "mV"] = Field("V", description="V or mV.")
 
 
+class SupplySpec(ChannelSpec):
+    """`[supply]`: the logged supply voltage a PWM switches (a supply that sags under load)."""
+
+    unit: Literal["V", "mV"] = Field("V", description="V or mV.")
+
+
 class TemperatureSpec(ChannelSpec):
     """`[temperature]`: a measured wire temperature."""
 
@@ -292,11 +310,13 @@ _SPECS: dict[str, type[_Table]] = {
     "current": CurrentSpec,
     "voltage": VoltageSpec,
     "temperature": TemperatureSpec,
+    "supply": SupplySpec,
 }
 #: SI factor of each optional measured channel's unit.
 MEASURED_FACTORS: dict[str, dict[str, float]] = {
     "current": CURRENT_UNITS,
     "voltage": VOLTAGE_UNITS,
+    "supply": VOLTAGE_UNITS,
 }
 
 
@@ -309,6 +329,7 @@ class _Channels(_Table):
     current: dict[str, Any] | None = None
     voltage: dict[str, Any] | None = None
     temperature: dict[str, Any] | None = None
+    supply: dict[str, Any] | None = None
 
 
 class _RecordTable(_Channels):
@@ -370,11 +391,12 @@ class RecordPlan:
     current: CurrentSpec | None
     voltage: VoltageSpec | None
     temperature: TemperatureSpec | None
+    supply: SupplySpec | None
 
     def channels(self) -> dict[str, ChannelSpec]:
         """The value channels it reads (input, output and the optional ones it maps)."""
         out: dict[str, ChannelSpec] = {"input": self.input, "output": self.output}
-        for name in ("current", "voltage", "temperature"):
+        for name in ("current", "voltage", "temperature", "supply"):
             spec = getattr(self, name)
             if spec is not None:
                 out[name] = spec
@@ -510,6 +532,13 @@ def _record(
     for ch in ("input", "output"):
         if getattr(top, ch) is None and getattr(rec, ch) is None:
             problems.append(Problem(f"{prefix}.{ch}", MISSING, f"no [{ch}] and no [{prefix}.{ch}]"))
+    supply, inp = specs["supply"], specs["input"]
+    if supply is not None and isinstance(inp, InputSpec) and inp.kind != "pwm":
+        problems.append(
+            Problem(
+                f"{prefix}.supply", supply.column, f"a supply is for a pwm input, not {inp.kind}"
+            )
+        )
     if len(problems) > before or file is None or fmt is None:
         return None
     time = specs["time"] or TimeSpec()

@@ -30,6 +30,7 @@ from smactl.config.settings import merged_patch
 from smactl.mcaplog import LogAttachment, run_metadata
 from smactl.mcaplog.sink import McapSink
 from smactl.model.files import identified_range
+from smactl.model.identify.records import KINDS, supply_scale
 from smactl.runlog import ActuatorData, RunData, RunLogError
 
 Array = np.ndarray
@@ -130,8 +131,9 @@ def _command(a: ActuatorData, path: str, run: RunData, model: _core.Model) -> Ar
             return np.asarray(u, dtype=float)
     kind, want = run.run_info.get("input_kind"), model.thermal.input
     u = a.state.get("input")
-    if u is not None and np.any(np.isfinite(u)) and kind == want:
-        return np.asarray(u, dtype=float)
+    if u is not None and np.any(np.isfinite(u)) and KINDS.get(kind or "") == want:
+        scale = supply_scale(a, run.run_info)  # a logged PWM supply: the model's supply's duty
+        return np.asarray(np.asarray(u, dtype=float) * (1.0 if scale is None else scale))
     hint = (
         f" (it logs a {kind} input, the model is driven by {want}: identify a model in the "
         "record's input kind)"

@@ -67,6 +67,13 @@ def register(sub: Any) -> None:
         help="the wire's diameter and length, m: the thermal prior (Table 2.1 scaled to it) "
         "when there is no --thermal",
     )
+    rec.add_argument(
+        "--resistance",
+        type=_number,
+        metavar="OHM",
+        help="the wire's resistance, ohm (measured with a meter): what the power is computed "
+        "with where the records log no V/I (default: the prior's, from its geometry)",
+    )
     rec.add_argument("--actuator", help="the actuator of the logs (default: their only one)")
     rec.add_argument("--levels", type=_integer, default=13, help="curves per family (13)")
     rec.add_argument("--starts", type=_integer, default=8, help="LM starts per curve (8)")
@@ -118,6 +125,11 @@ def _prior(args: argparse.Namespace, thermal: _core.ThermalParams | None, rec: R
                 "FILE.json with its thermal parameters)"
             )
         thermal = thermal_for_wire(args.wire[0], args.wire[1], 0.0)
+    if args.resistance is not None:
+        if not (math.isfinite(args.resistance) and args.resistance > 0):
+            raise IdentifyError(f"--resistance {args.resistance}: expected a resistance > 0 ohm")
+        doc = {**json.loads(thermal.to_json()), "resistance_ohm": args.resistance}
+        thermal = _core.ThermalParams.from_json(json.dumps(doc))
     if thermal.input != rec.input_kind or (
         rec.input_kind == "pwm" and not math.isclose(thermal.supply_v, rec.supply_v)
     ):

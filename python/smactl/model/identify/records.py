@@ -6,7 +6,8 @@ thermal model steps on to reach `t[k]`, as in `IdentificationData.applied_a`), i
 own unit; `strain[k]` is the measured strain, nan where the reading was not valid;
 `resistance_ohm[k]` the measured V/I (nan: not measured); `temperature_c[k]` a measured
 temperature (nan: none). An imported record gives its `input_applied`; a run its command
-(`command_a`) one period later.
+(`command_a`) one period later. A PWM record with a logged supply (`supply_v`) gives the duty
+that delivers the same power on the model's supply (`supply_scale`).
 """
 
 from __future__ import annotations
@@ -75,6 +76,25 @@ def _applied(a: ActuatorData, path: str) -> np.ndarray:
     )
 
 
+def supply_scale(a: ActuatorData, info: dict[str, str]) -> np.ndarray | None:
+    """A PWM record's logged supply as the factor `(Vs(k) / Vs)^2` each period's duty delivers
+    its power with, against the model's supply `Vs` (run metadata `supply_v`), per period from
+    `t_k` (1 where the supply was not logged that period); None when there is no logged supply.
+    A duty times it is the duty of the model's supply that delivers the same power
+    (D Vs(k)^2 / R = D (Vs(k) / Vs)^2 Vs^2 / R)."""
+    vs = _floats(a, "supply_v")
+    if vs is None or KINDS.get(info.get("input_kind", "")) != "pwm":
+        return None
+    try:
+        nominal = float(info.get("supply_v", "nan"))
+    except ValueError:
+        return None
+    if not (math.isfinite(nominal) and nominal > 0):
+        return None
+    ok = np.isfinite(vs) & (vs > 0)
+    return np.where(ok, (np.where(ok, vs, nominal) / nominal) ** 2, 1.0)
+
+
 def _period(t: np.ndarray, logged: str | None, path: str) -> float:
     if logged is not None:
         try:
@@ -134,11 +154,19 @@ def read_recording(path: str | os.PathLike[str], actuator: str | None = None) ->
         supply_v=supply,
         held_out=info.get("held_out", "false") == "true",
         t=t,
-        applied=_applied(a, p),
+        applied=_equivalent(_applied(a, p), supply_scale(a, info)),
         strain=strain,
         resistance_ohm=nan.copy() if res is None else res,
         temperature_c=nan.copy() if temp is None else temp,
     )
+
+
+def _equivalent(applied: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
+    """The applied duty on the model's supply (`supply_scale`; applied[k] flowed over the
+    period before t_k, so it takes the supply of period k - 1)."""
+    if scale is None:
+        return applied
+    return np.asarray(applied * np.concatenate([[1.0], scale[:-1]]), dtype=float)
 
 
 def read_recordings(paths: list[Path], actuator: str | None = None) -> list[Recording]:
