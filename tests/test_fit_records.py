@@ -197,6 +197,9 @@ def test_what_the_data_cannot_give_is_refused_by_name(imported: Path, tmp_path: 
     th = thermal_for_wire(fx.DIAMETER_M, fx.LENGTH_M, 0.0).with_input("pwm", fx.SUPPLY_V)
     with pytest.raises(IdentifyError, match="major descending"):
         fit_records([cut], th, RecordsFitSettings(time_constant=False))
+    flipped = Recording(**{**r.__dict__, "strain": -r.strain})  # the mapping's sign wrong
+    fit = fit_records([flipped], th, RecordsFitSettings(time_constant=False, starts=1))
+    assert fit.direction == 1.0 and fit.model.to_json()  # fitted, and said (the CLI's note)
     held = Recording(**{**r.__dict__, "held_out": True})
     with pytest.raises(IdentifyError, match="every record is held out"):
         fit_records([held], th)

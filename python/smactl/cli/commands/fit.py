@@ -148,6 +148,7 @@ def report(fit: RecordsFit) -> dict[str, Any]:
         "form": fit.form,
         "covered": fit.covered,
         "temperature_range_c": [fit.cold_c, fit.hot_c],
+        "direction": fit.direction,
         "branches": [
             {
                 "kind": b.kind,
@@ -179,6 +180,11 @@ def _print(fit: RecordsFit, recs: list[Recording]) -> None:
         print(
             f"  {b.kind.upper()} at {b.level_c:6.1f} C ({kind}, {len(b)} samples): "
             f"{', '.join(b.records)}"
+        )
+    if fit.direction > 0:
+        print(
+            "note: the strain rises as the wire heats; a wire under a bias load contracts when "
+            "heated: is the mapping's output sign right ([output] sign)?"
         )
     worst = max(fit.shape_residual.items(), key=lambda kv: kv[1][0], default=None)
     if worst is not None:

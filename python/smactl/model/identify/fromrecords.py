@@ -113,6 +113,8 @@ class RecordsFit:
     thermal_fit: dict[str, Any] = field(default_factory=dict)
     cold_c: float = math.nan
     hot_c: float = math.nan
+    #: -1: the strain falls as the wire heats (a wire that contracts), +1: it rises.
+    direction: float = -1.0
 
 
 def _temps(th: _core.ThermalParams, recs: Sequence[Recording]) -> list[np.ndarray]:
@@ -261,13 +263,15 @@ def _assemble(
     for rows in tables.values():
         for row in rows:
             row.pop("level_input", None)
-    prov = {**provenance, "form": _form_text(form)}
+    direction = wire_direction([b for v in fam.values() for b in v])
+    prov = {**provenance, "form": _form_text(form), "direction": direction}
     try:
         model = build_model(th, tables["foa"], tables["fod"], prov)
     except ValueError as e:
         raise IdentifyError(f"the identified model does not validate: {e}") from e
     return model, {
         "fam": fam,
+        "direction": direction,
         "form": form,
         "residual": residual,
         "temps": temps,
@@ -460,6 +464,7 @@ def fit_records(
         thermal_fit=tfit,
         cold_c=aux["cold"],
         hot_c=aux["hot"],
+        direction=aux["direction"],
     )
 
 
