@@ -88,8 +88,10 @@ class RecordsFitSettings:
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
             raise IdentifyError(f"shape {self.shape!r}: expected one of {SHAPES}")
-        if not (2 <= self.levels <= 64):
-            raise IdentifyError(f"levels {self.levels}: expected 2 to 64")
+        if not (3 <= self.levels <= 64):
+            raise IdentifyError(
+                f"levels {self.levels}: expected 3 to 64 (a family needs two curves)"
+            )
         if self.starts < 1:
             raise IdentifyError(f"starts {self.starts}: expected at least 1")
 
