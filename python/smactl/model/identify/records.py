@@ -119,9 +119,12 @@ def read_recording(path: str | os.PathLike[str], actuator: str | None = None) ->
     except OSError as e:
         raise IdentifyError(f"{p}: cannot read: {e.strerror or e}") from None
     if not run.actuators:
-        raise IdentifyError(
-            f"{p}: no /sma/ID/state topic (not a smactl log); it has {sorted(run.other)}"
+        what = (
+            "a smactl predict output, not a record: leave it out"
+            if run.run_info.get("experiment") == "predict"
+            else "not a smactl log"
         )
+        raise IdentifyError(f"{p}: no /sma/ID/state topic ({what}); it has {sorted(run.other)}")
     try:
         a = run.actuator(actuator)
     except ValueError as e:
