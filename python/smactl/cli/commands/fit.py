@@ -241,12 +241,23 @@ def fit_from_records(args: argparse.Namespace, thermal: _core.ThermalParams | No
     if args.plot is not None:
         _plot(fit, recs, args.plot)
     if args.json:
-        print(json.dumps(report(fit), indent=2, default=_json_default))
+        print(json.dumps(_finite(report(fit)), indent=2, default=_json_default, allow_nan=False))
         return 0
     if not args.quiet:
         _print(fit, recs)
     print(f"model: {args.out}" + (f"\nplot: {args.plot}" if args.plot else ""))
     return 0
+
+
+def _finite(x: Any) -> Any:
+    """`x` with every non-finite number as None (JSON has no NaN or infinity)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float | np.floating) and not math.isfinite(float(x)):
+        return None
+    return x
 
 
 def _json_default(x: Any) -> Any:
