@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daemon_helpers import DaemonProc, make_config
 from daemon_logs import only_log, validate_all
@@ -308,3 +310,55 @@ def test_identify_a_pwm_wire_in_duty_then_track_with_it(tmp_path: Path) -> None:
     assert set(run.actuator().state["fault"]) == {"none"}
     f = metrics_for_run(run)
     assert f["settled_rms"] < 1e-3, f  # 2.5e-4 seen, 5 of 9 steps settled in 400 s
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    duty=st.floats(0.0, 1.0),
+    measured=st.one_of(st.floats(-5.0, 150.0), st.just(math.nan)),
+    nominal=st.one_of(st.floats(1.0, 100.0), st.just(math.nan)),
+    u_max=st.floats(0.01, 1.0),
+)
+def test_a_duty_on_a_measured_supply_is_bounded(
+    duty: float, measured: float, nominal: float, u_max: float
+) -> None:
+    from smactl.runner.supply import FACTOR_MAX, FACTOR_MIN, sent_duty
+
+    d = sent_duty(duty, measured, nominal, u_max)
+    usable = math.isfinite(measured) and 0 < measured <= 100 and math.isfinite(nominal)
+    if not usable or duty == 0.0:
+        assert d is None
+        return
+    assert d is not None and d <= u_max
+    assert min(duty * FACTOR_MIN, u_max) - 1e-15 <= d <= duty * FACTOR_MAX + 1e-15
+    r = nominal / measured  # a supply of 1e-169 V is corrected too, at FACTOR_MAX: no overflow
+    if FACTOR_MIN < r * r < FACTOR_MAX and d < u_max:
+        assert d * measured * measured == pytest.approx(duty * nominal * nominal, rel=1e-12)
+
+
+def test_a_sagging_supply_is_measured_and_each_duty_corrected(tmp_path: Path) -> None:
+    """The PWM wire on a supply that falls by half its value per unit duty, reporting it: the
+    loop sends each duty on the measured supply (`command_sent`), the MPC's command stays in
+    the model's supply."""
+    model = pwm_model(tmp_path / "m.json")
+    params = "\n".join(f"{k} = {v!r}" for k, v in WIRE.items())
+    plant = tmp_path / "wire.toml"
+    plant.write_text(
+        f'preset = "flexinol_90c"\ninput = "pwm"\nsupply_v = {SUPPLY_V}\nsupply_sag = 0.5\n'
+        f"[params]\n{params}\n"
+    )
+    out = tmp_path / "steps.mcap"
+    sim = ["sim", "steps", "--model", str(model), "--plant", str(plant), "--quiet"]
+    assert main([*sim, "--duration", "200", "--out", str(out)]) == 0
+    a = RunData.from_mcap(out).actuator()
+    assert set(a.state["fault"]) == {"none"}
+    u, sent, vs = a.control["command_a"], a.control["command_sent"], a.state["supply_v"]
+    _, hi = current_range(_core.Model.from_json(model.read_text()).thermal)
+    driven = u > 0
+    assert (
+        driven.sum() > 100 and np.all(np.isfinite(sent[driven])) and np.all(np.isnan(sent[~driven]))
+    )
+    assert np.all((vs <= SUPPLY_V) & (vs >= SUPPLY_V * (1 - 0.5 * hi) - 1e-9))
+    want = np.minimum(u * np.clip((SUPPLY_V / vs) ** 2, 0.25, 2.0), hi)
+    assert np.allclose(sent[driven], want[driven], rtol=1e-12, atol=0)
+    assert np.all(sent[driven] >= u[driven] - 1e-15)  # a sagging supply: never a smaller duty

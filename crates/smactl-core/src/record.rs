@@ -213,7 +213,7 @@ macro_rules! step_output {
 pub(crate) use step_output;
 
 /// The record's fields that the control step does not compute, in log order.
-pub const LOOP_FIELDS: [Field; 16] = [
+pub const LOOP_FIELDS: [Field; 18] = [
     loop_field(
         "t",
         Kind::Number,
@@ -350,6 +350,26 @@ pub const LOOP_FIELDS: [Field; 16] = [
         Topic::State,
         Source::Daq,
         "measured wire temperature (null where the DAQ measures none)",
+    ),
+    loop_field(
+        "supply_v",
+        Kind::Number,
+        "V",
+        true,
+        Topic::State,
+        Source::Daq,
+        "pwm: the measured supply voltage the driver switches (null where it is not measured)",
+    ),
+    loop_field(
+        "command_sent",
+        Kind::Number,
+        "",
+        true,
+        Topic::Control,
+        Source::Loop,
+        "what was sent to the driver where it differs from command_a: a pwm duty on a measured \
+         supply, command_a (Vs / Vs(k))^2 capped at u_max, so the power is the model's (missing: \
+         command_a was sent)",
     ),
     loop_field(
         "solve_us",

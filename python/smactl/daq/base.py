@@ -44,6 +44,9 @@ class ActuatorSample:
     strain_true: float = math.nan
     temperature_true_c: float = math.nan
     temperature_measured_c: float = math.nan
+    #: A PWM driver's measured supply voltage (V; nan where it is not measured): the loop then
+    #: sends each duty corrected to it, so the wire gets the power the model planned.
+    supply_v: float = math.nan
 
     @property
     def resistance_ohm(self) -> float:

@@ -73,6 +73,9 @@ class PlantConfig:
     events, in plant seconds. `input` is the wire's driver, what a command is: "current" (A,
     the default), "voltage" (V), "pwm" (a duty 0..1 of `supply_v`, averaged over each step) or
     "power" (W); None where the caller decides (`smactl sim` takes the model's).
+    `supply_sag` (pwm only): the supply falls by this share of itself per unit of duty under
+    load, `supply_v (1 - supply_sag D)`, and the sample reports it as `supply_v` (a driver that
+    measures its supply); 0, the default: an ideal supply, not reported.
     """
 
     preset: str = "flexinol_90c"
@@ -82,6 +85,7 @@ class PlantConfig:
     load: Sequence[tuple[float, float]] = ()
     input: str | None = None
     supply_v: float = 0.0
+    supply_sag: float = 0.0
 
     @classmethod
     def from_mapping(cls, name: str, m: Mapping[str, Any]) -> PlantConfig:
@@ -95,6 +99,7 @@ class PlantConfig:
             load=tuple((float(t), float(d)) for t, d in m.get("load", ())),
             input=_or_none(m, "input", str),
             supply_v=float(m.get("supply_v", 0.0)),
+            supply_sag=float(m.get("supply_sag", 0.0)),
         )
 
     def drive(self) -> tuple[str, float]:
@@ -153,6 +158,9 @@ def load_plant(spec: str) -> PlantConfig:
     doc = _read_plant_file(path)
     preset, params = doc.get("preset", "flexinol_90c"), doc.get("params", {})
     kind, supply = doc.get("input"), doc.get("supply_v", 0.0)
+    sag = doc.get("supply_sag", 0.0)
+    if not (_is_number(sag) and 0.0 <= sag < 1.0):
+        raise DaqError(f"{path}: `supply_sag` is a share of the supply per unit duty, 0 to 1")
     if kind is not None and not isinstance(kind, str):
         raise DaqError(f"{path}: `input` is current, voltage, pwm or power, got {kind!r}")
     if not _is_number(supply):
@@ -166,6 +174,7 @@ def load_plant(spec: str) -> PlantConfig:
         params={k: float(v) for k, v in params.items()},
         input=kind,
         supply_v=float(supply),
+        supply_sag=float(sag),
     )
     try:
         config.effective_params()
@@ -182,11 +191,11 @@ def _read_plant_file(path: Path) -> dict[str, Any]:
         raise DaqError(f"{path}: cannot read the plant file: {e}") from e
     if not isinstance(doc, dict):
         raise DaqError(f"{path}: a plant file holds an object with `preset` and `params`")
-    extra = sorted(set(doc) - {"preset", "params", "input", "supply_v"})
+    extra = sorted(set(doc) - {"preset", "params", "input", "supply_v", "supply_sag"})
     if extra:
         raise DaqError(
-            f"{path}: unknown key(s) {extra}; a plant file holds `preset`, `params`, `input` "
-            "and `supply_v` only "
+            f"{path}: unknown key(s) {extra}; a plant file holds `preset`, `params`, `input`, "
+            "`supply_v` and `supply_sag` only "
             "(the seed is --seed, the disturbances are the experiment's)"
         )
     return doc
@@ -218,6 +227,12 @@ class SimPlantOptions(BaseModel):
         "pwm (a duty of supply_v) or power (W); it must be the actuator's input",
     )
     supply_v: float = Field(0.0, ge=0.0, le=100.0, description="Supply of a pwm driver (V)")
+    supply_sag: float = Field(
+        0.0,
+        ge=0.0,
+        lt=1.0,
+        description="pwm: the supply's fall per unit duty under load, reported as supply_v",
+    )
 
 
 #: The scripted tip loads of a simulated shaft, besides a constant `[fx_n, fy_n]`.
@@ -324,8 +339,22 @@ class _Actuator:
     drive: tuple[str, float] = ("current", 0.0)
     #: The last command, in the driver's unit (A for a current).
     command_a: float = 0.0
+    #: `PlantConfig.supply_sag` (a pwm driver whose supply falls under load, reported).
+    supply_sag: float = 0.0
     last: dict[str, Any] = field(default_factory=dict)
     input_faults: int = 0
+
+    def reported_supply(self) -> float:
+        """What the driver reports of its supply: nan for an ideal one (`supply_sag` 0)."""
+        return self.supply() if self.supply_sag > 0.0 else math.nan
+
+    def supply(self) -> float:
+        """The supply the driver switches under the present duty (see `PlantConfig`)."""
+        kind, vs = self.drive
+        if self.supply_sag <= 0.0 or kind != "pwm":
+            return vs
+        d = self.command_a if math.isfinite(self.command_a) else 0.0
+        return vs * (1.0 - self.supply_sag * min(max(d, 0.0), 1.0))
 
 
 class _LoadScript:
@@ -470,7 +499,8 @@ class SimBackend:
                     plant.schedule_cooling(*event)
                 for t, delta_n in cfg.load:
                     plant.schedule_load(t, delta_n)
-                act = _Actuator(plant=plant, drive=cfg.drive())
+                sag = cfg.supply_sag if cfg.drive()[0] == "pwm" else 0.0
+                act = _Actuator(plant=plant, drive=cfg.drive(), supply_sag=sag)
                 act.last = plant.step(0.0, 0.0, *act.drive)
             except SmactlError as e:
                 raise DaqError(f"sim: actuator '{name}': {e}") from e
@@ -490,7 +520,9 @@ class SimBackend:
             sen.pending.clear()
         return Sample(
             t=self._t,
-            actuators={name: _to_sample(a.last) for name, a in self._actuators.items()},
+            actuators={
+                name: _to_sample(a.last, a.reported_supply()) for name, a in self._actuators.items()
+            },
             sensors=sensors,
         )
 
@@ -675,7 +707,7 @@ class SimBackend:
         while True:
             piece = min(remaining, 1.0)
             for a in self._actuators.values():
-                s = a.plant.step(a.command_a, piece, *a.drive)
+                s = a.plant.step(a.command_a, piece, a.drive[0], a.supply())
                 if s["input_fault"]:
                     a.input_faults += 1
                 a.last = s
@@ -692,6 +724,6 @@ class SimBackend:
 _SAMPLE_KEYS = tuple(f.name for f in fields(ActuatorSample))
 
 
-def _to_sample(s: Mapping[str, Any]) -> ActuatorSample:
+def _to_sample(s: Mapping[str, Any], supply_v: float = math.nan) -> ActuatorSample:
     # What the plant does not measure (a wire temperature) keeps the sample's default, nan.
-    return ActuatorSample(**{k: s[k] for k in _SAMPLE_KEYS if k in s})
+    return ActuatorSample(**{k: s[k] for k in _SAMPLE_KEYS if k in s}, supply_v=supply_v)

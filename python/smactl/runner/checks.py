@@ -117,6 +117,9 @@ class Limits:
     temperature_measured_max_c: float = math.inf
     #: Highest current the controller commands (A), the top of the ramp after a clear.
     u_max_a: float = math.inf
+    #: A PWM drive's supply in the model (V; nan for another input): what `supply.sent_duty`
+    #: corrects a measured supply to.
+    pwm_supply_v: float = math.nan
 
 
 def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
@@ -124,8 +127,9 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
     s = json.loads(_core.controller_settings(spec.preset, spec.settings_json))
     stale = spec.stale_after_s if spec.stale_after_s is not None else default_stale
     band, note = spec.resistance_band_ohm, ""
+    thermal = _core.Model.from_json(spec.model_json).thermal
     if band is None:
-        r = _core.Model.from_json(spec.model_json).thermal.resistance_ohm
+        r = thermal.resistance_ohm
         k = PLAUSIBLE_RESISTANCE_FACTOR
         band = (r / k, r * k)
         note = f"; unset: {1 / k:g} to {k:g} times the model's {r:g} ohm"
@@ -141,6 +145,7 @@ def limits(spec: ActuatorSpec, default_stale: float) -> Limits:
         note,
         s["temperature_limit_c"] if measured is None else measured,
         s["u_max_a"],
+        thermal.supply_v if thermal.input == "pwm" else math.nan,
     )
 
 

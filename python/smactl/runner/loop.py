@@ -43,6 +43,7 @@ from smactl.runner.checks import (
 )
 from smactl.runner.latch import Latch
 from smactl.runner.messages import CONTROL, STATE
+from smactl.runner.supply import sent_duty
 from smactl.runner.verify import HeatOnly, ResponseCheck, heating_direction
 
 #: Every fault code the loop reports (the core's and its own).
@@ -475,8 +476,10 @@ class ControlLoop:
         for i, check in enumerate(self.verify):
             if check is not None:
                 self.expected[i] = check.expect(float(self.applied[i]))
-        self._command(commands)
-        # What flowed from here on: the commands, or zero where they failed (commanded again).
+        sent = self._on_supply(commands, readings)
+        self._command({**commands, **sent})
+        # What flowed from here on: the commands (the power the model planned, on a measured
+        # supply too), or zero where they failed (commanded again).
         self.applied = np.array([commands[nm] if self._write_ok else 0.0 for nm in self.names])
         self._daq_state()
         results = {}
@@ -492,10 +495,27 @@ class ControlLoop:
                 inputs["current_cap_a"] = caps[i]
             if (reset := self._reset_c.pop(name, None)) is not None:
                 inputs["reset_c"] = reset
+            if name in sent:
+                inputs["command_sent"] = sent[name]
             results[name] = self._log_actuator(
                 i, name, readings[i], out, setp[i], why[i], idle[i], inputs
             )
         return results
+
+    def _on_supply(
+        self, commands: Mapping[str, float], readings: list[ActuatorSample | None]
+    ) -> dict[str, float]:
+        """The duties corrected to a PWM driver's measured supply (`supply.sent_duty`), for
+        the actuators whose reading has one."""
+        out = {}
+        for i, name in enumerate(self.names):
+            a, lim = readings[i], self.limits[i]
+            if a is None or math.isnan(lim.pwm_supply_v):
+                continue
+            d = sent_duty(commands[name], a.supply_v, lim.pwm_supply_v, lim.u_max_a)
+            if d is not None:
+                out[name] = d
+        return out
 
     def _fault(self, i: int, out: Mapping[str, Any], why: Refusal | None, idle: bool) -> Refusal:
         """The fault code in force and its detail, refining the core's `sensor_invalid`."""
