@@ -206,6 +206,17 @@ class RunData:
             scan.messages, scan.metadata, scan.attachments, scan.info, source=str(p)
         )
 
+    @classmethod
+    def read_as(cls, path: str | os.PathLike[str], error: type[Exception]) -> RunData:
+        """`from_mcap`, with a file that is not a log or cannot be read raised as `error`
+        (the caller's own, its message naming the file and why)."""
+        try:
+            return cls.from_mcap(path)
+        except RunLogError as e:
+            raise error(str(e)) from None
+        except OSError as e:
+            raise error(f"{path}: cannot read: {e.strerror or e}") from None
+
 
 # -- columns and alignment -----------------------------------------------------------------
 

@@ -31,7 +31,7 @@ from smactl.mcaplog import LogAttachment, run_metadata
 from smactl.mcaplog.sink import McapSink
 from smactl.model.files import identified_range
 from smactl.model.identify.records import KINDS, supply_scale
-from smactl.runlog import ActuatorData, RunData, RunLogError
+from smactl.runlog import ActuatorData, RunData
 
 Array = np.ndarray
 
@@ -196,15 +196,7 @@ def predict(
 ) -> Prediction:
     """The predictions of `actuator` (default: the log's only one) of `log` by `model`; `n`
     (default: the settings' `mpc.n2`) is the N-step horizon in periods."""
-    if isinstance(log, RunData):
-        run = log
-    else:
-        try:
-            run = RunData.from_mcap(log)
-        except RunLogError as e:
-            raise PredictError(str(e)) from None
-        except OSError as e:
-            raise PredictError(f"{log}: cannot read: {e.strerror or e}") from None
+    run = log if isinstance(log, RunData) else RunData.read_as(log, PredictError)
     path = run.source
     if not run.actuators:
         topics = sorted(run.other)

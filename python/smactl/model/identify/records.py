@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from smactl.model.identify.errors import IdentifyError
-from smactl.runlog import ActuatorData, RunData, RunLogError
+from smactl.runlog import ActuatorData, RunData
 
 #: Input kinds as a record's metadata names them -> the core's (`thermal.input`).
 KINDS = {"current": "current", "voltage": "voltage", "pwm": "pwm", "duty": "pwm", "power": "power"}
@@ -112,12 +112,7 @@ def _period(t: np.ndarray, logged: str | None, path: str) -> float:
 def read_recording(path: str | os.PathLike[str], actuator: str | None = None) -> Recording:
     """One log as a `Recording`; `IdentifyError` names the file and what it lacks."""
     p = str(path)
-    try:
-        run = RunData.from_mcap(path)
-    except RunLogError as e:
-        raise IdentifyError(str(e)) from None
-    except OSError as e:
-        raise IdentifyError(f"{p}: cannot read: {e.strerror or e}") from None
+    run = RunData.read_as(path, IdentifyError)
     if not run.actuators:
         what = (
             "a smactl predict output, not a record: leave it out"
