@@ -69,7 +69,7 @@ segment = st.tuples(st.floats(0.1, 0.55), st.integers(1, 25))
 
 @settings(max_examples=200, deadline=None)
 @given(
-    preset=st.sampled_from(Plant.presets()),
+    preset=st.sampled_from(Plant.presets("preisach")),
     segments=st.lists(segment, min_size=1, max_size=12),
     dt=st.floats(0.02, 0.5),
     substep=st.sampled_from([0.005, 0.01, 0.02]),

@@ -145,19 +145,26 @@ fn bench_ekf(c: &mut Criterion) {
 /// One 30 ms control period of the simulated wire (30 substeps of 1 ms), driven by a slow
 /// sine through the middle of the transformation so that the phase solve is exercised.
 /// Simulated seconds per wall second = 0.03 s / the time per iteration.
+/// The same for the grains family's 128-grain `grains_90c` (`plant/grains_step_30ms`), whose
+/// heating transformation sits about 10 mA lower: the same sine crosses it.
 fn bench_plant(c: &mut Criterion) {
-    let mut plant = Plant::new(PlantParams::flexinol_90c(), 1).expect("default plant");
-    for _ in 0..1000 {
-        plant.step(0.42, 0.03);
+    for (name, params) in [
+        ("plant/step_30ms", PlantParams::flexinol_90c()),
+        ("plant/grains_step_30ms", PlantParams::grains_90c()),
+    ] {
+        let mut plant = Plant::new(params, 1).expect("preset plant");
+        for _ in 0..1000 {
+            plant.step(0.42, 0.03);
+        }
+        let mut k = 0u64;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                k += 1;
+                let current = 0.4 + 0.05 * (k as f64 * 0.03 * 0.2).sin();
+                plant.step(black_box(current), black_box(0.03))
+            })
+        });
     }
-    let mut k = 0u64;
-    c.bench_function("plant/step_30ms", |b| {
-        b.iter(|| {
-            k += 1;
-            let current = 0.4 + 0.05 * (k as f64 * 0.03 * 0.2).sin();
-            plant.step(black_box(current), black_box(0.03))
-        })
-    });
 }
 
 criterion_group!(

@@ -27,18 +27,30 @@
 //! Disturbances (cooling-rate changes: the tube removed; load changes: the spring pre-tension
 //! moved) are scheduled as timed [`Event`]s or applied at once. Every default parameter is
 //! documented with its source on [`PlantParams`]; `docs/plant.md` has the derivation.
+//!
+//! That is the **Preisach family**. The **grains family** ([`Grains`], presets `grains_*`,
+//! chosen by `grain_count` > 0 in the parameters) keeps the heat balance's form, the spring, the
+//! resistance, the measurements and the disturbances, and replaces the phase and the convection:
+//! a wire of up to [`MAX_GRAINS`] grains, each with its own transformation temperatures, its
+//! own Clausius-Clapeyron slope (so the spring's stress moves the grains by different amounts
+//! and the minor loops are not congruent), its own rate limit, and natural convection by the
+//! Churchill-Chu correlation. One [`Plant`] serves both.
 
 mod disturbance;
+mod grains;
 mod hysteresis;
 mod params;
 mod simulation;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_grains;
 
 pub use crate::rng::Rng;
 pub use disturbance::{Disturbance, Event};
+pub use grains::Grains;
 pub use hysteresis::{BranchPoint, Hysteresis, Windows};
-pub use params::PlantParams;
+pub use params::{Family, PlantParams};
 pub use simulation::{Plant, PlantSample};
 
 use std::f64::consts::PI;
@@ -63,10 +75,16 @@ pub const TUBE_REMOVED_FACTOR: f64 = 1.6;
 /// Relative RMS of the slow random fluctuation of the cooling rate with the tube removed
 /// (an assumption, see [`TUBE_REMOVED_FACTOR`]).
 pub const TUBE_REMOVED_FLUCTUATION: f64 = 0.15;
-/// Names of the parameter presets, for [`PlantParams::preset`].
-pub const PRESETS: [&str; 4] = [
+/// Names of the parameter presets, for [`PlantParams::preset`]: the Preisach family's, then
+/// the grains family's.
+pub const PRESETS: [&str; 7] = [
     "flexinol_90c",
     "flexinol_90c_plus10k",
     "flexinol_90c_thin",
     "flexinol_90c_thermal10",
+    "grains_90c",
+    "grains_90c_wide",
+    "grains_70c",
 ];
+/// Most grains a grains-family wire has (the size of its fixed per-grain arrays).
+pub const MAX_GRAINS: usize = 256;

@@ -12,7 +12,13 @@ static GLOBAL: common::Counting = common::Counting;
 
 #[test]
 fn plant_step_does_not_allocate() {
-    let mut plant = Plant::new(PlantParams::flexinol_90c(), 1).unwrap();
+    for params in [PlantParams::flexinol_90c(), PlantParams::grains_90c_wide()] {
+        step_without_allocating(params);
+    }
+}
+
+fn step_without_allocating(params: PlantParams) {
+    let mut plant = Plant::new(params, 1).unwrap();
     // Events are allocated when scheduled, never when applied.
     plant
         .schedule(
@@ -41,7 +47,12 @@ fn plant_step_does_not_allocate() {
         sink += plant.step(0.3, f64::INFINITY).strain;
     });
     assert!(sink.is_finite());
-    assert_eq!(n, 0, "Plant::step allocated {n} times");
+    assert_eq!(
+        n,
+        0,
+        "Plant::step allocated {n} times ({:?})",
+        params.family()
+    );
 }
 
 #[test]

@@ -5,7 +5,7 @@ use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use smactl_core::plant::{
-    Disturbance, Plant, PlantParams, PlantSample, MAX_STEP_S, PRESETS, TUBE_REMOVED_FACTOR,
+    Disturbance, Family, Plant, PlantParams, PlantSample, MAX_STEP_S, PRESETS, TUBE_REMOVED_FACTOR,
     TUBE_REMOVED_FLUCTUATION,
 };
 use smactl_core::Error;
@@ -88,9 +88,11 @@ fn sample_dict<'py>(py: Python<'py>, s: &PlantSample) -> Result<Bound<'py, PyDic
 }
 
 /// The simulated SMA wire: a physically based plant that is not the controller's model
-/// (heat with latent heat, Preisach/Liang-Rogers phase kinetics with return-point memory,
-/// bias spring, phase- and temperature-dependent resistance, noisy quantised measurements,
-/// scripted cooling and load disturbances). Deterministic given its seed.
+/// (heat with latent heat, bias spring, phase- and temperature-dependent resistance, noisy
+/// quantised measurements, scripted cooling and load disturbances), of one of two families
+/// chosen by the preset: Preisach/Liang-Rogers phase kinetics with return-point memory
+/// (`flexinol_*`), or a wire of many grains with their own transformation temperatures,
+/// Clausius-Clapeyron slopes and rate limits (`grains_*`). Deterministic given its seed.
 #[pyclass(name = "Plant", module = "smactl._core")]
 pub struct PyPlant {
     inner: Plant,
@@ -120,10 +122,30 @@ impl PyPlant {
     #[classattr]
     const MAX_STEP_S: f64 = MAX_STEP_S;
 
-    /// Names of the parameter presets.
+    /// Names of the parameter presets; with `family` ("preisach" or "grains") only that
+    /// family's.
     #[staticmethod]
-    fn presets() -> Vec<&'static str> {
-        PRESETS.to_vec()
+    #[pyo3(signature = (family=None))]
+    fn presets(family: Option<&str>) -> Result<Vec<&'static str>> {
+        let Some(family) = family else {
+            return Ok(PRESETS.to_vec());
+        };
+        let wanted = match family {
+            "preisach" => Family::Preisach,
+            "grains" => Family::Grains,
+            _ => {
+                return Err(BindError::from(Error::InvalidInput(format!(
+                    "unknown plant family '{family}', expected preisach or grains"
+                ))))
+            }
+        };
+        let mut names = Vec::new();
+        for name in PRESETS {
+            if PlantParams::preset(name)?.family() == wanted {
+                names.push(name);
+            }
+        }
+        Ok(names)
     }
 
     /// The parameters of a preset, as a dict.
@@ -324,7 +346,21 @@ impl PyPlant {
         self.inner.cooling_factor()
     }
 
-    /// Number of open minor loops in the hysteresis memory.
+    /// The plant family: "preisach" (Liang-Rogers branches on a Preisach memory) or "grains"
+    /// (a wire of many grains; docs/plant.md).
+    #[getter]
+    fn family(&self) -> &'static str {
+        self.inner.family().name()
+    }
+
+    /// Number of grains (0 in the Preisach family).
+    #[getter]
+    fn grain_count(&self) -> usize {
+        self.inner.grains().map_or(0, |g| g.count())
+    }
+
+    /// Number of open minor loops in the hysteresis memory (the Preisach family's; 0 for
+    /// grains).
     #[getter]
     fn memory_loops(&self) -> usize {
         self.inner.hysteresis().loops()

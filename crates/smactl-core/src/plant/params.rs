@@ -122,6 +122,76 @@ pub struct PlantParams {
     pub air_fluctuation_tau_s: f64,
     /// Longest integration substep, s. 1e-3: 1/6000 of the thermal time constant.
     pub max_substep_s: f64,
+    // ---- The grains family (docs/plant.md, "The grains family"). Every field below is 0 in
+    // the Preisach family's presets, and a field that is 0 is neither written nor required
+    // (so those presets' parameters and snapshots are what they were before the family).
+    /// Number of grains, an integer in [1, [`MAX_GRAINS`]]; 0 (the default) selects the
+    /// Preisach family and every other `grain_*` field must then be 0. 128: assumption (enough
+    /// for a smooth major loop, few enough that single grains show in a minor loop).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_count: f64,
+    /// Seed of the grains' draw (an integer in [0, 2^53)): the wire's microstructure, not its
+    /// noise, so it is a parameter and not the plant's seed.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_seed: f64,
+    /// Temperature width over which one grain transforms, K (> 0, below both windows'
+    /// widths). 1.5: assumption.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_width_k: f64,
+    /// Correlation in [0, 1) between a grain's heating and cooling temperatures (1 would keep
+    /// the grains' order on both branches). 0.7: assumption (a grain's composition moves both).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_correlation: f64,
+    /// Relative RMS, in [0, 0.4], of the grains' transformation strain along the wire (their
+    /// orientation); a grain's Clausius-Clapeyron slope is `cc_slope_pa_per_k` over its
+    /// relative strain, so the load shifts the grains by different amounts.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_orientation_rms: f64,
+    /// Interaction between the grains, K: every grain's temperatures rise by this much times
+    /// (f - 1/2), f the wire's austenite fraction (the elastic energy that transformed grains
+    /// store in their neighbours: the more austenite, the harder the next grain transforms on
+    /// heating and the easier on cooling). In [0, 20], below the windows' widths less the
+    /// grain width.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_interaction_k: f64,
+    /// Fastest rate at which a grain's transformed fraction moves, 1/s (> 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_rate_per_s: f64,
+    /// Relative RMS, in [0, 0.5], of the grains' rate limits.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub grain_rate_rms: f64,
+    /// Multiplier, in (0, 10], of the free-air natural-convection coefficient (Churchill-Chu,
+    /// air properties at the film temperature) for the grains family's convection: the
+    /// shielding tube's effect. 0.74: the tube's 55 / 74 W/(m^2 K) at dT = 80 K.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub convection_factor: f64,
+}
+
+/// `true` for 0.0: the grains fields are left out of the Preisach family's parameters.
+#[allow(clippy::trivially_copy_pass_by_ref)]
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// The two plant families (docs/plant.md, "The two families").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Family {
+    /// Liang-Rogers branches on a Preisach memory staircase: wiping-out and congruent minor
+    /// loops in the effective temperature, by construction.
+    Preisach,
+    /// A wire of many grains, each with its own transformation temperatures, Clausius-Clapeyron
+    /// slope and rate limit ([`Grains`]).
+    Grains,
+}
+
+impl Family {
+    /// The family's name: "preisach" or "grains".
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Preisach => "preisach",
+            Family::Grains => "grains",
+        }
+    }
 }
 
 impl Default for PlantParams {
@@ -172,6 +242,15 @@ impl PlantParams {
             voltage_quantum_v: 20.0 / 65536.0,
             air_fluctuation_tau_s: 4.0,
             max_substep_s: 1e-3,
+            grain_count: 0.0,
+            grain_seed: 0.0,
+            grain_width_k: 0.0,
+            grain_correlation: 0.0,
+            grain_orientation_rms: 0.0,
+            grain_interaction_k: 0.0,
+            grain_rate_per_s: 0.0,
+            grain_rate_rms: 0.0,
+            convection_factor: 0.0,
         }
     }
 
@@ -214,6 +293,73 @@ impl PlantParams {
         p
     }
 
+    /// The grains family's 90 C wire: the default's geometry, spring, moduli and
+    /// resistivities, 128 grains whose spread spans Dynalloy's transformation temperatures for
+    /// the 90 C alloy (activation 88-98 C, relaxation 72-62 C), per-grain Clausius-Clapeyron
+    /// slopes around 7 MPa/K, a rate limit per grain, and natural convection
+    /// (Churchill-Chu) scaled by the tube (docs/plant.md, "The grains family").
+    pub fn grains_90c() -> Self {
+        Self {
+            as_c: 88.0,
+            af_c: 98.0,
+            ms_c: 72.0,
+            mf_c: 62.0,
+            grain_count: 128.0,
+            grain_seed: 1.0,
+            grain_width_k: 1.5,
+            grain_correlation: 0.7,
+            grain_orientation_rms: 0.2,
+            grain_interaction_k: 4.0,
+            grain_rate_per_s: 2.5,
+            grain_rate_rms: 0.3,
+            convection_factor: 0.74,
+            ..Self::flexinol_90c()
+        }
+    }
+
+    /// [`Self::grains_90c`] with a wider grain spread (heating 84-104 C, cooling 78-56 C), a
+    /// weak correlation between a grain's heating and cooling temperatures, stronger
+    /// orientation scatter, slower grains and 256 of them (a coarser, less uniform batch).
+    pub fn grains_90c_wide() -> Self {
+        Self {
+            as_c: 84.0,
+            af_c: 104.0,
+            ms_c: 78.0,
+            mf_c: 56.0,
+            grain_count: 256.0,
+            grain_seed: 2.0,
+            grain_correlation: 0.3,
+            grain_orientation_rms: 0.3,
+            grain_interaction_k: 6.0,
+            grain_rate_per_s: 1.2,
+            ..Self::grains_90c()
+        }
+    }
+
+    /// The grains family's 70 C wire: Dynalloy's 70 C ("LT") alloy's transformation
+    /// temperatures (activation 68-78 C, relaxation 52-42 C), 64 grains, otherwise as
+    /// [`Self::grains_90c`].
+    pub fn grains_70c() -> Self {
+        Self {
+            as_c: 68.0,
+            af_c: 78.0,
+            ms_c: 52.0,
+            mf_c: 42.0,
+            grain_count: 64.0,
+            grain_seed: 3.0,
+            ..Self::grains_90c()
+        }
+    }
+
+    /// The family these parameters belong to: grains when `grain_count` > 0.
+    pub fn family(&self) -> Family {
+        if self.grain_count > 0.0 {
+            Family::Grains
+        } else {
+            Family::Preisach
+        }
+    }
+
     /// The preset named `name` (one of [`PRESETS`]).
     pub fn preset(name: &str) -> Result<Self, Error> {
         match name {
@@ -221,6 +367,9 @@ impl PlantParams {
             "flexinol_90c_plus10k" => Ok(Self::flexinol_90c_plus10k()),
             "flexinol_90c_thin" => Ok(Self::flexinol_90c_thin()),
             "flexinol_90c_thermal10" => Ok(Self::flexinol_90c_thermal10()),
+            "grains_90c" => Ok(Self::grains_90c()),
+            "grains_90c_wide" => Ok(Self::grains_90c_wide()),
+            "grains_70c" => Ok(Self::grains_70c()),
             _ => Err(Error::InvalidInput(format!(
                 "unknown plant preset '{name}', expected one of {}",
                 PRESETS.join(", ")
@@ -317,6 +466,19 @@ impl PlantParams {
                 Positive,
             ),
             ("max_substep_s", self.max_substep_s, Any),
+            ("grain_count", self.grain_count, NonNegative),
+            ("grain_seed", self.grain_seed, NonNegative),
+            ("grain_width_k", self.grain_width_k, NonNegative),
+            ("grain_correlation", self.grain_correlation, NonNegative),
+            (
+                "grain_orientation_rms",
+                self.grain_orientation_rms,
+                NonNegative,
+            ),
+            ("grain_interaction_k", self.grain_interaction_k, NonNegative),
+            ("grain_rate_per_s", self.grain_rate_per_s, NonNegative),
+            ("grain_rate_rms", self.grain_rate_rms, NonNegative),
+            ("convection_factor", self.convection_factor, NonNegative),
         ];
         for (name, v, _) in fields {
             if !v.is_finite() {
@@ -363,6 +525,76 @@ impl PlantParams {
                  mf_c={} ms_c={} as_c={} af_c={}",
                 self.mf_c, self.ms_c, self.as_c, self.af_c
             )));
+        }
+        self.validate_grains()
+    }
+
+    /// The grains family's fields: all 0 in the Preisach family, in range in the grains one.
+    fn validate_grains(&self) -> Result<(), Error> {
+        let bad = |name: &str, v: f64, rule: &str| {
+            Err(Error::InvalidInput(format!(
+                "plant.{name} must be {rule}, got {v}"
+            )))
+        };
+        let grains = [
+            ("grain_seed", self.grain_seed),
+            ("grain_width_k", self.grain_width_k),
+            ("grain_correlation", self.grain_correlation),
+            ("grain_orientation_rms", self.grain_orientation_rms),
+            ("grain_interaction_k", self.grain_interaction_k),
+            ("grain_rate_per_s", self.grain_rate_per_s),
+            ("grain_rate_rms", self.grain_rate_rms),
+            ("convection_factor", self.convection_factor),
+        ];
+        if self.family() == Family::Preisach {
+            return match grains.iter().find(|(_, v)| *v != 0.0) {
+                Some(&(name, v)) => bad(name, v, "0 unless grain_count > 0 (the grains family)"),
+                None => Ok(()),
+            };
+        }
+        let n = self.grain_count;
+        if n.fract() != 0.0 || n > MAX_GRAINS as f64 {
+            return bad(
+                "grain_count",
+                n,
+                &format!("an integer in [1, {MAX_GRAINS}]"),
+            );
+        }
+        if self.grain_seed.fract() != 0.0 || self.grain_seed >= 9.007_199_254_740_992e15 {
+            return bad("grain_seed", self.grain_seed, "an integer in [0, 2^53)");
+        }
+        let narrowest = (self.af_c - self.as_c).min(self.ms_c - self.mf_c);
+        if !(self.grain_width_k > 0.0 && self.grain_width_k < narrowest) {
+            return bad(
+                "grain_width_k",
+                self.grain_width_k,
+                &format!("> 0 and below the narrower window ({narrowest} K)"),
+            );
+        }
+        let room = narrowest - self.grain_width_k;
+        if !(self.grain_interaction_k <= 20.0 && self.grain_interaction_k < room) {
+            return bad(
+                "grain_interaction_k",
+                self.grain_interaction_k,
+                &format!("<= 20 and below the narrower window less the grain width ({room} K)"),
+            );
+        }
+        let ranges = [
+            ("grain_correlation", self.grain_correlation, 0.0, 0.999),
+            (
+                "grain_orientation_rms",
+                self.grain_orientation_rms,
+                0.0,
+                0.4,
+            ),
+            ("grain_rate_rms", self.grain_rate_rms, 0.0, 0.5),
+            ("grain_rate_per_s", self.grain_rate_per_s, 1e-3, 1e3),
+            ("convection_factor", self.convection_factor, 1e-3, 10.0),
+        ];
+        for (name, v, lo, hi) in ranges {
+            if !(lo..=hi).contains(&v) {
+                return bad(name, v, &format!("in [{lo}, {hi}]"));
+            }
         }
         Ok(())
     }

@@ -57,6 +57,10 @@ pub struct Plant {
     /// The driver of the last step (missing in snapshots before drives: a current source).
     #[serde(default, skip_serializing_if = "Drive::is_current")]
     drive: Drive,
+    /// The grains family's phase state (absent in the Preisach family, whose `hysteresis` is
+    /// the phase; a grains wire's `hysteresis` stays at its martensite start, unused).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    grains: Option<Box<Grains>>,
     rng_measure: Rng,
     rng_disturb: Rng,
     events: Vec<Event>,
@@ -89,11 +93,21 @@ impl Plant {
             cooling_x: 0.0,
             current_a: 0.0,
             drive: Drive::CURRENT,
+            grains: None,
             rng_measure: Rng::new(seed),
             rng_disturb: Rng::new(seed ^ 0xD1B5_4A32_D192_ED03),
             events: Vec::new(),
             next_event: 0,
         };
+        if params.family() == Family::Grains {
+            // Martensite, then every grain already heated past its start at the ambient (and
+            // the spring's stress on the martensite wire) transformed without its rate limit.
+            let mut g = Box::new(Grains::new(&params));
+            let sigma = plant.stress_of(1.0, g.transformation_strain(), t0).sigma;
+            g.advance(&params, t0, sigma, f64::INFINITY);
+            plant.grains = Some(g);
+            return Ok(plant);
+        }
         // Start on the major heating branch: martensite unless the ambient is already inside
         // the heating window, then the self-consistent fraction (no latent heat: the wire
         // was always there).
@@ -129,12 +143,37 @@ impl Plant {
 
     /// Martensite fraction xi.
     pub fn xi(&self) -> f64 {
-        self.hysteresis.martensite()
+        match &self.grains {
+            Some(g) => 1.0 - g.austenite(),
+            None => self.hysteresis.martensite(),
+        }
     }
 
-    /// The phase hysteresis state.
+    /// The phase hysteresis state (the Preisach family's; unused in the grains family).
     pub fn hysteresis(&self) -> &Hysteresis {
         &self.hysteresis
+    }
+
+    /// The grains (the grains family only).
+    pub fn grains(&self) -> Option<&Grains> {
+        self.grains.as_deref()
+    }
+
+    /// The family of this plant's parameters.
+    pub fn family(&self) -> Family {
+        self.params.family()
+    }
+
+    /// Austenite fraction and transformation strain of the family's phase state.
+    #[inline]
+    fn phase(&self) -> (f64, f64) {
+        match &self.grains {
+            Some(g) => (g.austenite(), g.transformation_strain()),
+            None => {
+                let f = self.hysteresis.austenite();
+                (f, self.params.eps_l * (1.0 - f))
+            }
+        }
     }
 
     /// Spring pre-tension in effect (after load disturbances), N.
@@ -154,12 +193,10 @@ impl Plant {
 
     /// True strain now, fraction.
     pub fn strain_true(&self) -> f64 {
-        let f = self.hysteresis.austenite();
-        self.strain(
-            f,
-            self.temperature_c,
-            self.stress(f, self.temperature_c).sigma,
-        )
+        let (f, eps_tr) = self.phase();
+        let temp = self.temperature_c;
+        let xi = 1.0 - f;
+        self.strain_of(xi, eps_tr, temp, self.stress_of(xi, eps_tr, temp).sigma)
     }
 
     /// Schedules `disturbance` at plant time `t` (a time already past applies at the next
@@ -219,14 +256,22 @@ impl Plant {
     /// wire carries nothing).
     #[inline]
     pub(super) fn stress(&self, f: f64, temp: f64) -> Stress {
-        let p = &self.params;
         let xi = 1.0 - f;
+        self.stress_of(xi, self.params.eps_l * xi, temp)
+    }
+
+    /// [`Self::stress`] for martensite fraction `xi` and transformation strain `eps_tr` (the
+    /// Preisach family's `eps_L xi`, the grains family's sum over its grains); the derivative
+    /// in the fraction is the Preisach family's (`eps_tr = eps_L xi`).
+    #[inline]
+    fn stress_of(&self, xi: f64, eps_tr: f64, temp: f64) -> Stress {
+        let p = &self.params;
         let kl = p.spring_k_n_per_m * p.length_m;
         let e = p.e_austenite_pa + xi * (p.e_martensite_pa - p.e_austenite_pa);
         let alpha =
             p.alpha_austenite_per_k + xi * (p.alpha_martensite_per_k - p.alpha_austenite_per_k);
         let dtemp = temp - p.reference_c;
-        let num = self.spring_force_n - kl * (p.eps_l * xi + alpha * dtemp);
+        let num = self.spring_force_n - kl * (eps_tr + alpha * dtemp);
         let den = p.cross_section_m2() + kl / e;
         let sigma = num / den;
         if sigma <= 0.0 {
@@ -247,14 +292,15 @@ impl Plant {
         }
     }
 
+    /// Strain at martensite fraction `xi`, transformation strain `eps_tr`, temperature and
+    /// stress.
     #[inline]
-    fn strain(&self, f: f64, temp: f64, sigma: f64) -> f64 {
+    fn strain_of(&self, xi: f64, eps_tr: f64, temp: f64, sigma: f64) -> f64 {
         let p = &self.params;
-        let xi = 1.0 - f;
         let e = p.e_austenite_pa + xi * (p.e_martensite_pa - p.e_austenite_pa);
         let alpha =
             p.alpha_austenite_per_k + xi * (p.alpha_martensite_per_k - p.alpha_austenite_per_k);
-        sigma / e + p.eps_l * xi + alpha * (temp - p.reference_c)
+        sigma / e + eps_tr + alpha * (temp - p.reference_c)
     }
 
     #[inline]
@@ -297,20 +343,26 @@ impl Plant {
     fn heat_flow(&self, drive: Drive, u: f64) -> f64 {
         let p = &self.params;
         let temp = self.temperature_c;
-        let f = self.hysteresis.austenite();
-        let sigma = self.stress(f, temp).sigma;
+        let (f, eps_tr) = self.phase();
+        let xi = 1.0 - f;
+        let sigma = self.stress_of(xi, eps_tr, temp).sigma;
         let joule = self.joule(
             drive,
             u,
-            self.resistance(f, temp, self.strain(f, temp, sigma)),
+            self.resistance(f, temp, self.strain_of(xi, eps_tr, temp, sigma)),
         );
         let dt = temp - p.ambient_c;
         let a = p.surface_m2();
-        let convection = self.cooling_factor()
-            * p.h_ref_w_per_m2_k
-            * a
-            * dt
-            * (dt.abs() / p.h_dt_ref_k).powf(p.h_exponent);
+        let convection = match self.grains {
+            None => {
+                self.cooling_factor()
+                    * p.h_ref_w_per_m2_k
+                    * a
+                    * dt
+                    * (dt.abs() / p.h_dt_ref_k).powf(p.h_exponent)
+            }
+            Some(_) => self.cooling_factor() * grains::natural_convection(p, temp) * a * dt,
+        };
         let tk = temp + KELVIN;
         let ta = p.ambient_c + KELVIN;
         let radiation =
@@ -376,14 +428,19 @@ impl Plant {
     /// spring and latent heat solved together on the branch the motion selects.
     fn substep(&mut self, drive: Drive, u: f64, h: f64) {
         let p = self.params;
-        let w = Windows::of(&p);
-        let f0 = self.hysteresis.austenite();
-        let u0 = self.hysteresis.input();
         let hc = p.latent_heat_j_per_kg / p.cp_j_per_kg_k;
-        // Temperature if the phase did not move, and the effective temperature it implies.
+        // Temperature if the phase did not move.
         let t_free = (self.temperature_c
             + h * self.heat_flow(drive, u) / p.heat_capacity_j_per_k())
         .clamp(TEMPERATURE_RANGE_C.0, TEMPERATURE_RANGE_C.1);
+        if self.grains.is_some() {
+            self.substep_grains(t_free, hc, h);
+            return;
+        }
+        let w = Windows::of(&p);
+        let f0 = self.hysteresis.austenite();
+        let u0 = self.hysteresis.input();
+        // The effective temperature the free temperature implies.
         let u_free = self.effective_temperature(f0, t_free);
         self.hysteresis.orient(&w, u_free);
         let free = self.hysteresis.branch(&w, u_free);
@@ -397,6 +454,22 @@ impl Plant {
         self.temperature_c = (t_free - hc * (point.austenite - f0))
             .clamp(TEMPERATURE_RANGE_C.0, TEMPERATURE_RANGE_C.1);
         self.hysteresis.commit(u, point);
+    }
+
+    /// The grains family's substep: every grain moves at the free temperature and the
+    /// spring's stress there (explicitly, within its rate limit), then the latent heat of what
+    /// transformed is taken from the temperature. The rate limit bounds what one substep can
+    /// transform (`r h`, 0.25 % of a grain per ms by default), so the explicit coupling stays
+    /// within a fraction of a kelvin of the implicit one.
+    fn substep_grains(&mut self, t_free: f64, hc: f64, h: f64) {
+        let p = self.params;
+        let (f0, eps0) = self.phase();
+        let sigma = self.stress_of(1.0 - f0, eps0, t_free).sigma;
+        if let Some(g) = self.grains.as_mut() {
+            g.advance(&p, t_free, sigma, h);
+            self.temperature_c = (t_free - hc * (g.austenite() - f0))
+                .clamp(TEMPERATURE_RANGE_C.0, TEMPERATURE_RANGE_C.1);
+        }
     }
 
     /// Advances the plant by `dt` seconds at constant current `current_a` (substeps of at most
@@ -481,10 +554,10 @@ impl Plant {
 
     fn measure(&mut self, input_fault: bool) -> PlantSample {
         let p = self.params;
-        let f = self.hysteresis.austenite();
+        let (f, eps_tr) = self.phase();
         let temp = self.temperature_c;
-        let sigma = self.stress(f, temp).sigma;
-        let strain_true = self.strain(f, temp, sigma);
+        let sigma = self.stress_of(1.0 - f, eps_tr, temp).sigma;
+        let strain_true = self.strain_of(1.0 - f, eps_tr, temp, sigma);
         let r = self.resistance(f, temp, strain_true);
         let quantise = |x: f64, q: f64| if q > 0.0 { (x / q).round() * q } else { x };
         let strain = quantise(
@@ -543,7 +616,7 @@ impl Plant {
     /// Restores a state written by [`Plant::snapshot`]; unknown or missing keys, another
     /// format version or out-of-range values are errors.
     pub fn from_snapshot(text: &str) -> Result<Self, Error> {
-        let plant: Self = crate::error::from_json_named("plant snapshot", text, Error::Model)?;
+        let mut plant: Self = crate::error::from_json_named("plant snapshot", text, Error::Model)?;
         if plant.format != SNAPSHOT_FORMAT {
             return Err(Error::Model(format!(
                 "plant snapshot: format {} is not the supported {SNAPSHOT_FORMAT}",
@@ -552,6 +625,16 @@ impl Plant {
         }
         plant.params.validate()?;
         plant.hysteresis.validate()?;
+        match (plant.params.family(), plant.grains.as_mut()) {
+            (Family::Grains, Some(g)) => g.restore(&plant.params)?,
+            (Family::Preisach, None) => {}
+            (family, _) => {
+                return Err(Error::Model(format!(
+                    "plant snapshot: the parameters are of the {} family but the phase state is                      not",
+                    family.name()
+                )))
+            }
+        }
         plant
             .drive
             .validate()
