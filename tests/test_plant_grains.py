@@ -26,14 +26,12 @@ from smactl.runlog import RunData
 
 GRAINS = ("grains_90c", "grains_90c_wide", "grains_70c")
 PREISACH = ("flexinol_90c", "flexinol_90c_plus10k", "flexinol_90c_thin", "flexinol_90c_thermal10")
-QUIET = {
-    "strain_noise_rms": 0.0,
-    "strain_quantum": 0.0,
-    "current_noise_rms_a": 0.0,
-    "current_quantum_a": 0.0,
-    "voltage_noise_rms_v": 0.0,
-    "voltage_quantum_v": 0.0,
-}
+#: The measurement noise and quantisation off (the truth alone).
+QUIET = dict.fromkeys(
+    "strain_noise_rms strain_quantum current_noise_rms_a current_quantum_a "
+    "voltage_noise_rms_v voltage_quantum_v".split(),
+    0.0,
+)
 #: SHA-256 of `_digest(preset)` with the main branch's extension before the grains family
 #: (commit 06289bf), on this project's machine: 1200 steps through every input kind, a
 #: cooling and a load event, and the final snapshot text.

@@ -406,11 +406,6 @@ impl PlantParams {
     /// Checks every parameter; the error names the field, its value and the rule.
     pub fn validate(&self) -> Result<(), Error> {
         use SignRule::{Any, NonNegative, Positive};
-        let bad = |name: &str, v: f64, rule: &str| {
-            Err(Error::InvalidInput(format!(
-                "plant.{name} must be {rule}, got {v}"
-            )))
-        };
         // Every field once, in the order the errors are reported: non-finite first, then the
         // sign rules.
         let fields = [
@@ -466,19 +461,6 @@ impl PlantParams {
                 Positive,
             ),
             ("max_substep_s", self.max_substep_s, Any),
-            ("grain_count", self.grain_count, NonNegative),
-            ("grain_seed", self.grain_seed, NonNegative),
-            ("grain_width_k", self.grain_width_k, NonNegative),
-            ("grain_correlation", self.grain_correlation, NonNegative),
-            (
-                "grain_orientation_rms",
-                self.grain_orientation_rms,
-                NonNegative,
-            ),
-            ("grain_interaction_k", self.grain_interaction_k, NonNegative),
-            ("grain_rate_per_s", self.grain_rate_per_s, NonNegative),
-            ("grain_rate_rms", self.grain_rate_rms, NonNegative),
-            ("convection_factor", self.convection_factor, NonNegative),
         ];
         for (name, v, _) in fields {
             if !v.is_finite() {
@@ -531,26 +513,25 @@ impl PlantParams {
 
     /// The grains family's fields: all 0 in the Preisach family, in range in the grains one.
     fn validate_grains(&self) -> Result<(), Error> {
-        let bad = |name: &str, v: f64, rule: &str| {
-            Err(Error::InvalidInput(format!(
-                "plant.{name} must be {rule}, got {v}"
-            )))
-        };
-        let grains = [
-            ("grain_seed", self.grain_seed),
-            ("grain_width_k", self.grain_width_k),
-            ("grain_correlation", self.grain_correlation),
-            ("grain_orientation_rms", self.grain_orientation_rms),
-            ("grain_interaction_k", self.grain_interaction_k),
-            ("grain_rate_per_s", self.grain_rate_per_s),
-            ("grain_rate_rms", self.grain_rate_rms),
-            ("convection_factor", self.convection_factor),
-        ];
+        // The family's fields as serialised (a 0 is left out, a non-finite value is null).
+        let value = serde_json::to_value(self)
+            .map_err(|e| Error::InvalidInput(format!("plant parameters: {e}")))?;
+        let set = value
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter(|(k, _)| k.starts_with("grain_") || *k == "convection_factor");
+        for (name, v) in set {
+            let v = v.as_f64().unwrap_or(f64::NAN);
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, v, "finite and >= 0");
+            }
+            if self.family() == Family::Preisach {
+                return bad(name, v, "0 unless grain_count > 0 (the grains family)");
+            }
+        }
         if self.family() == Family::Preisach {
-            return match grains.iter().find(|(_, v)| *v != 0.0) {
-                Some(&(name, v)) => bad(name, v, "0 unless grain_count > 0 (the grains family)"),
-                None => Ok(()),
-            };
+            return Ok(());
         }
         let n = self.grain_count;
         if n.fract() != 0.0 || n > MAX_GRAINS as f64 {
@@ -598,6 +579,13 @@ impl PlantParams {
         }
         Ok(())
     }
+}
+
+/// The error for parameter `name` of value `v` breaking `rule`.
+fn bad(name: &str, v: f64, rule: &str) -> Result<(), Error> {
+    Err(Error::InvalidInput(format!(
+        "plant.{name} must be {rule}, got {v}"
+    )))
 }
 
 /// The sign a parameter must have (besides being finite), for [`PlantParams::validate`].

@@ -1,7 +1,7 @@
 use super::*;
 use proptest::prelude::*;
 
-fn quiet(mut p: PlantParams) -> PlantParams {
+pub(super) fn quiet(mut p: PlantParams) -> PlantParams {
     p.strain_noise_rms = 0.0;
     p.strain_quantum = 0.0;
     p.current_noise_rms_a = 0.0;
@@ -12,7 +12,7 @@ fn quiet(mut p: PlantParams) -> PlantParams {
 }
 
 /// Holds `current` for `seconds` in 30 ms steps; returns the last sample.
-fn hold(plant: &mut Plant, current: f64, seconds: f64) -> PlantSample {
+pub(super) fn hold(plant: &mut Plant, current: f64, seconds: f64) -> PlantSample {
     let n = (seconds / 0.03).round() as usize;
     let mut s = plant.step(current, 0.0);
     for _ in 0..n {

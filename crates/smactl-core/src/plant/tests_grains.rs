@@ -1,24 +1,6 @@
 use super::grains::natural_convection;
+use super::tests::{hold, quiet};
 use super::*;
-
-fn quiet(mut p: PlantParams) -> PlantParams {
-    p.strain_noise_rms = 0.0;
-    p.strain_quantum = 0.0;
-    p.current_noise_rms_a = 0.0;
-    p.current_quantum_a = 0.0;
-    p.voltage_noise_rms_v = 0.0;
-    p.voltage_quantum_v = 0.0;
-    p
-}
-
-fn hold(plant: &mut Plant, current: f64, seconds: f64) -> PlantSample {
-    let n = (seconds / 0.03).round() as usize;
-    let mut s = plant.step(current, 0.0);
-    for _ in 0..n {
-        s = plant.step(current, 0.03);
-    }
-    s
-}
 
 const GRAIN_PRESETS: [&str; 3] = ["grains_90c", "grains_90c_wide", "grains_70c"];
 
@@ -238,17 +220,22 @@ fn rate_limit_holds_and_makes_the_wire_lag() {
 
 #[test]
 fn latent_heat_is_absorbed_on_heating_and_released_on_cooling() {
-    let with = quiet(PlantParams::grains_90c());
-    let mut without = with;
-    without.latent_heat_j_per_kg = 0.0;
-    // 20 s at 0.45 A from cold (through the heating transformation), then 20 s at 0.15 A.
-    let run = |p: PlantParams| {
+    // 20 s at 0.45 A from cold (through the heating transformation), then 20 s at 0.15 A,
+    // with the datasheet's latent heat and with none.
+    let run = |latent: f64| {
+        let p = PlantParams {
+            latent_heat_j_per_kg: latent,
+            ..quiet(PlantParams::grains_90c())
+        };
         let mut plant = Plant::new(p, 0).unwrap();
         (0..1334)
             .map(|k| plant.step(if k < 667 { 0.45 } else { 0.15 }, 0.03))
             .collect::<Vec<_>>()
     };
-    let (a, b) = (run(with), run(without));
+    let (a, b) = (
+        run(PlantParams::grains_90c().latent_heat_j_per_kg),
+        run(0.0),
+    );
     let (mut absorbed, mut released) = (0.0f64, 0.0f64);
     for (k, (s1, s0)) in a.iter().zip(&b).enumerate() {
         let d = s1.temperature_true_c - s0.temperature_true_c;
