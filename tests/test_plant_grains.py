@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from smactl._core import Plant, SmactlError
 from smactl.cli import main
@@ -222,3 +225,39 @@ def test_identification_runs_on_the_grain_wire():
     best = min(search["check_rms"])
     assert best == search["check_rms"][search["candidates_j_per_g"].index(search["chosen_j_per_g"])]
     assert 0.0 < best < 0.004, search
+
+
+@pytest.mark.parametrize("preset", GRAINS)
+def test_the_explicit_coupling_converges_with_the_substep(preset):
+    """90 s of a 0.05 Hz sine after a hot start: 1 ms substeps against 0.1 ms ones. Measured:
+    at most 0.023 K, 0.0009 of xi and 4e-5 of strain apart."""
+    u = 0.35 + 0.1 * np.sin(np.arange(3000) * 0.03 * 2 * np.pi * 0.05)
+    u[:200] = 0.6
+    a, b = (Plant(params={"max_substep_s": h}, preset=preset).run(u, 0.03) for h in (1e-3, 1e-4))
+    assert np.ptp(a["xi"]) > 0.5  # it went through the transformation
+    assert np.max(np.abs(a["temperature_true_c"] - b["temperature_true_c"])) < 0.05
+    assert np.max(np.abs(a["xi"] - b["xi"])) < 0.002
+    assert np.max(np.abs(a["strain_true"] - b["strain_true"])) < 1e-4
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    preset=st.sampled_from(GRAINS),
+    steps=st.lists(
+        st.tuples(
+            st.sampled_from(["current", "voltage", "pwm", "power"]),
+            st.floats(-1.0, 3.0),
+            st.floats(0.0, 0.5),
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+)
+def test_any_inputs_keep_the_grain_wire_physical_and_restorable(preset, steps):
+    p = Plant(preset=preset, seed=1)
+    for kind, u, dt in steps:
+        s = p.step(u, dt, input=kind, supply_v=12.0 if kind == "pwm" else 0.0)
+        assert 0.0 <= s["xi"] <= 1.0
+        assert math.isfinite(s["strain_true"]) and -100.0 < s["temperature_true_c"] < 1300.0
+    q = Plant.from_snapshot(p.snapshot())
+    assert q.step(0.4, 0.03) == p.step(0.4, 0.03)

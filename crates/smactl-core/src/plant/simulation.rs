@@ -459,8 +459,8 @@ impl Plant {
     /// The grains family's substep: every grain moves at the free temperature and the
     /// spring's stress there (explicitly, within its rate limit), then the latent heat of what
     /// transformed is taken from the temperature. The rate limit bounds what one substep can
-    /// transform (`r h`, 0.25 % of a grain per ms by default), so the explicit coupling stays
-    /// within a fraction of a kelvin of the implicit one.
+    /// transform (`r h`, 0.25 % of a grain per ms by default): 1 ms substeps stay within
+    /// 0.023 K of 0.1 ms ones (docs/plant.md).
     fn substep_grains(&mut self, t_free: f64, hc: f64, h: f64) {
         let p = self.params;
         let (f0, eps0) = self.phase();
