@@ -490,15 +490,7 @@ class SimBackend:
                     seed=cfg.seed if cfg.seed is not None else self.actuator_seed(name),
                     preset=cfg.preset,
                 )
-                for event in cfg.cooling:
-                    if len(event) not in (2, 3):
-                        raise DaqError(
-                            f"sim: actuator '{name}': a cooling event is (t, factor) or "
-                            f"(t, factor, fluctuation_rms), got {event}"
-                        )
-                    plant.schedule_cooling(*event)
-                for t, delta_n in cfg.load:
-                    plant.schedule_load(t, delta_n)
+                _schedule(name, plant, cfg.cooling, cfg.load)
                 sag = cfg.supply_sag if cfg.drive()[0] == "pwm" else 0.0
                 act = _Actuator(plant=plant, drive=cfg.drive(), supply_sag=sag)
                 act.last = plant.step(0.0, 0.0, *act.drive)
@@ -554,6 +546,23 @@ class SimBackend:
         self._state = "closed"
 
     # ---- extras ---------------------------------------------------------------------------
+
+    def schedule_disturbances(
+        self,
+        actuator: str,
+        cooling: Sequence[tuple[float, ...]],
+        load: Sequence[tuple[float, float]],
+    ) -> None:
+        """The optional disturbance hook (docs/plugins.md, "Disturbances"): from each cooling
+        event's `t` on (backend seconds since `open()`), the convection is `factor` times the
+        undisturbed one, with a relative random fluctuation of `fluctuation_rms`; each load
+        event changes the bias spring's force by `delta_n` (cumulative). Scheduled on the
+        actuator's plant, on top of its configured events."""
+        self._check_open()
+        try:
+            _schedule(actuator, self.plant(actuator), cooling, load)
+        except SmactlError as e:
+            raise DaqError(f"sim: actuator '{actuator}': {e}") from e
 
     @property
     def t(self) -> float:
@@ -718,6 +727,25 @@ class SimBackend:
             if remaining <= 0.0:
                 break
         self._t += dt
+
+
+def _schedule(
+    name: str,
+    plant: Plant,
+    cooling: Sequence[tuple[float, ...]],
+    load: Sequence[tuple[float, float]],
+) -> None:
+    """Schedules cooling events `(t, factor[, fluctuation_rms])` and load events
+    `(t, delta_n)` on `plant` (actuator `name`'s)."""
+    for event in cooling:
+        if len(event) not in (2, 3):
+            raise DaqError(
+                f"sim: actuator '{name}': a cooling event is (t, factor) or "
+                f"(t, factor, fluctuation_rms), got {event}"
+            )
+        plant.schedule_cooling(*event)
+    for t, delta_n in load:
+        plant.schedule_load(t, delta_n)
 
 
 #: A plant step's keys that are `ActuatorSample`'s fields (the same names).

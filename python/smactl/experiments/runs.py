@@ -19,7 +19,10 @@ import numpy as np
 
 from smactl import _core
 from smactl.config.settings import merged_patch
+from smactl.daq.base import DaqBackend, describe
 from smactl.daq.sim import PlantConfig, SimBackend
+from smactl.experiments import scenarios
+from smactl.experiments.scenarios import Disturbances, Scenario, WireScale
 from smactl.mcaplog import LogAttachment, McapLogger, run_metadata
 from smactl.model import identified_range
 from smactl.runner import ActuatorSpec, ControlLoop
@@ -47,19 +50,37 @@ ORACLE = "oracle"
 @dataclass(frozen=True)
 class Experiment:
     """One run: a reference (a fraction of the strain range, or a current) per time, its
-    length, a lead-in excluded from the figures, and the plant's scripted disturbances."""
+    length, a lead-in excluded from the figures, and the disturbance scenario it runs under
+    by default (a name of `scenarios.BUILTIN`; `run(..., scenario=...)` takes another)."""
 
     name: str
     duration_s: float
     reference: Callable[[float], float]
     open_loop: bool = False
     lead_in_s: float = 0.0
-    cooling: tuple[tuple[float, ...], ...] = ()
-    load: tuple[tuple[float, float], ...] = ()
+    scenario: str = "none"
     steps: bool = False
     notes: str = ""
     #: `(t, label)` marks logged as `/events` code `segment` (the report splits runs there).
     segments: tuple[tuple[float, str], ...] = ()
+
+    @property
+    def disturbances(self) -> Disturbances:
+        """The default scenario's nominal events on the reference wire (flexinol_90c)."""
+        ref = _core.Plant.preset_params(scenarios.REFERENCE_WIRE)
+        return scenarios.load(self.scenario).realise(
+            None, WireScale.of_params(ref), self.duration_s
+        )
+
+    @property
+    def cooling(self) -> tuple[tuple[float, float, float], ...]:
+        """`(t, factor, fluctuation_rms)` of `disturbances`."""
+        return self.disturbances.cooling
+
+    @property
+    def load(self) -> tuple[tuple[float, float], ...]:
+        """`(t, delta_n)` of `disturbances`."""
+        return self.disturbances.load
 
 
 def _piecewise(levels: Sequence[tuple[float, float]]) -> Callable[[float], float]:
@@ -180,12 +201,8 @@ def define(name: str, i_min: float = 0.15, i_max: float = 0.5, seed: int = 1) ->
             define("sine-0.05hz"),
             name=name,
             duration_s=170.0,
-            # x1.2 on the mean: at the plant's TUBE_REMOVED_FACTOR (1.6) the wire cannot reach
-            # the sine's hot end at 500 mA (steady strain 0.0136 against a setpoint of 0.0096
-            # on flexinol_90c), and at x1.3 the oracle's floor is 0.0015, above the thesis's
-            # 0.0012: its tracking under the tube removed implies a reachable reference.
-            cooling=((50.0, 1.2, 0.15),),
-            load=((90.0, 1.0), (130.0, -2.0)),
+            # The tube removed (x1.2) and the stage moved: `scenarios.BUILTIN["tube-stage"]`.
+            scenario="tube-stage",
             notes="tube removed at 50 s (cooling x1.2, fluctuating 15 %); spring "
             "pre-tension +1 N at 90 s, -1 N at 130 s (stage moves, scaled to the wire's spring)",
         )
@@ -199,9 +216,8 @@ def stage_loads(
     the bias spring's stage, given as the force change they make on `flexinol_90c`'s spring, so
     on another wire the same move changes the force in proportion to its spring's rate (the
     thin wire's spring is scaled with its cross-section: same stress, same disturbance)."""
-    rate = PlantConfig.of(plant).effective_params()["spring_k_n_per_m"]
-    ref = _core.Plant.preset_params("flexinol_90c")["spring_k_n_per_m"]
-    return tuple((t, dn * rate / ref) for t, dn in load)
+    scale = WireScale.of_params(PlantConfig.of(plant).effective_params())
+    return tuple((t, dn * scale.spring_rate / scale.reference_rate) for t, dn in load)
 
 
 def strain_range(model: _core.Model) -> tuple[float, float]:
@@ -254,6 +270,8 @@ def run(
     i_range: tuple[float, float] | None = None,
     duration_s: float | None = None,
     progress: Callable[[int, int], None] | None = None,
+    scenario: str | Scenario | None = None,
+    backend: DaqBackend | None = None,
 ) -> RunResult:
     """Runs one experiment with one controller on a fresh simulated wire (`plant`: a preset
     name or a `PlantConfig`; its seed and disturbances are the run's), as fast as the CPU
@@ -264,7 +282,13 @@ def run(
     strain-driven temperature correction and convection multiplier are off unless
     `settings_json` sets them (`OPEN_LOOP_PATCH`): the NPM's figure is then the model's alone,
     with no measured strain in it, as the thesis's open-loop figure is. `duration_s`: stop
-    earlier than the experiment's own length (the first seconds of it)."""
+    earlier than the experiment's own length (the first seconds of it).
+
+    `scenario`: the disturbances (a `Scenario`, a built-in name or a scenario file; default
+    the experiment's own), realised with `seed`. `backend`: another simulated backend
+    (`hardware` False, not yet opened, its actuator called `ACTUATOR`) instead of the `sim`
+    one on `plant`; the scenario reaches it through its optional `schedule_disturbances`
+    (docs/plugins.md), and the oracle reads its samples' `strain_true`."""
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s = {duration_s!r}: must be a positive number of seconds")
     defaults = dict(OPEN_LOOP_PATCH) if name in OPEN_LOOP else {}
@@ -278,34 +302,45 @@ def run(
     oracle = controller == ORACLE
     if not (exp.open_loop or oracle or controller in CONTROLLERS):
         raise ValueError(f"unknown controller {controller!r}; expected one of {want}")
+    scen = _scenario(scenario, exp)
     hot, cold = strain_range(model)
-    # The wire's driver is the model's input unless the plant names its own.
-    wire = PlantConfig.of(plant).with_drive(model.thermal.input, model.thermal.supply_v)
-    backend = SimBackend(
-        {ACTUATOR: replace(wire, seed=seed, cooling=exp.cooling, load=stage_loads(exp.load, wire))}
-    )
+    n = round(min(exp.duration_s, duration_s or math.inf) / TS)
+    if backend is None:
+        # The wire's driver is the model's input unless the plant names its own.
+        wire = PlantConfig.of(plant).with_drive(model.thermal.input, model.thermal.supply_v)
+        dist = scen.realise(seed, WireScale.of_params(wire.effective_params()), n * TS)
+        backend = SimBackend({ACTUATOR: replace(wire, seed=seed)})
+        plant_text = wire.describe()
+    else:
+        if backend.hardware:
+            raise ValueError(f"backend {describe(backend)} is hardware: experiments simulate")
+        dist = scen.realise(seed, WireScale.of_diameter(model.thermal.diameter_m), n * TS)
+        plant_text = describe(backend)
     mode = "open-loop" if exp.open_loop or oracle else CONTROLLERS[controller]
     meta = run_metadata(
         "sim",
         experiment=name,
         controller=controller,
-        plant=wire.describe(),
+        plant=plant_text,
         seed=seed,
         controller_preset=preset,
         notes=exp.notes,
         lead_in_s=exp.lead_in_s,
         strain_hot=hot,
         strain_cold=cold,
+        scenario=scen.name,
     )
+    scenario_doc = {"scenario": scen.describe(), "seed": seed, "events": dist.to_json()}
     attachments = [
         LogAttachment("model.json", model.to_json().encode(), "application/json"),
         LogAttachment("controller.json", json.dumps(settings).encode(), "application/json"),
+        LogAttachment("scenario.json", json.dumps(scenario_doc).encode(), "application/json"),
     ]
     logger = McapLogger(out, run=meta, attachments=attachments, queue_size=1 << 16)
-    n = round(min(exp.duration_s, duration_s or math.inf) / TS)
     start = time.perf_counter()
     try:
         backend.open([ACTUATOR])
+        apply_disturbances(backend, ACTUATOR, dist, scen.name)
         log = lossless(logger)
         loop = ControlLoop(
             backend, [ActuatorSpec(ACTUATOR, model.to_json(), settings_json, preset, mode)], TS, log
@@ -338,7 +373,7 @@ def run(
                 loop.set_setpoint(ACTUATOR, setpoint, targets[k + 1 : k + 1 + ahead_n])
                 if oracle:
                     # Hot wires are short: too long -> heat.
-                    too_long = backend.plant(ACTUATOR).strain_true > setpoint
+                    too_long = _true_strain(backend) > setpoint
                     loop.set_open_loop(ACTUATOR, hi_a if too_long else lo_a)
             loop.period()
             backend.advance(TS)
@@ -350,6 +385,47 @@ def run(
     return RunResult(
         Path(out), name, controller, n, time.perf_counter() - start, int(stats.get("dropped", 0))
     )
+
+
+#: The optional method of a simulated backend that takes a scenario's events (docs/plugins.md).
+DISTURBANCE_HOOK = "schedule_disturbances"
+
+
+def apply_disturbances(
+    backend: DaqBackend, actuator: str, dist: Disturbances, scenario: str = "the scenario"
+) -> None:
+    """Hands `dist` to the opened `backend` through its optional `schedule_disturbances(
+    actuator, cooling, load)`; a backend without it runs undisturbed scenarios only (else
+    `ValueError`, naming the backend and the scenario)."""
+    if not dist:
+        return
+    hook = getattr(backend, DISTURBANCE_HOOK, None)
+    if not callable(hook):
+        raise ValueError(
+            f"backend {describe(backend)} has no {DISTURBANCE_HOOK}(actuator, cooling, load) "
+            f"method: it cannot run scenario {scenario!r} (docs/plugins.md, 'Disturbances')"
+        )
+    hook(actuator, dist.cooling, dist.load)
+
+
+def _scenario(scenario: str | Scenario | None, exp: Experiment) -> Scenario:
+    """The run's scenario: the given one, by name or file, else the experiment's own."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    return scenarios.load(scenario if scenario is not None else exp.scenario)
+
+
+def _true_strain(backend: DaqBackend) -> float:
+    """The simulated wire's true strain now (what the oracle reads)."""
+    if isinstance(backend, SimBackend):
+        return backend.plant(ACTUATOR).strain_true
+    value = backend.read().actuators[ACTUATOR].strain_true
+    if not math.isfinite(value):
+        raise ValueError(
+            f"backend {describe(backend)}: the oracle needs the true strain of a simulated "
+            f"wire (`strain_true` of its samples), got {value!r}"
+        )
+    return value
 
 
 def _with_range(
