@@ -575,6 +575,38 @@ def _part_rows(
     return rows
 
 
+#: The figures of a closed-loop run that say how well it tracked (each reported beside the
+#: oracle's floor, with the ratio, where the floor was run).
+TRACKING_KEYS: tuple[str, ...] = ("rms", "max_error", "settled_rms")
+
+
+def ratio_text(value: float, floor: float) -> str:
+    """`value / floor` as the reports print it (n/a without both)."""
+    ok = math.isfinite(value) and math.isfinite(floor) and floor > 0
+    return f"{value / floor:.2f}" if ok else "n/a"
+
+
+def floor_rows(run: RunData, floor: RunData | None, kind: str | None = None) -> list[list[str]]:
+    """The tracking figures of a closed-loop `run` (`TRACKING_KEYS`, also per part for a run
+    in parts) as `[label, value, floor, value / floor]`, the floor from the oracle's `floor`
+    run on the same wire and scenario (n/a when None): what `smactl sim` prints."""
+    kind = kind or infer_kind(run)
+
+    def figures(r: RunData | None) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        return (metrics_for_run(r, kind=kind), part_metrics(r, kind=kind)) if r else ({}, {})
+
+    (mine, parts), (base, floor_parts) = figures(run), figures(floor)
+    rows = []
+    for key in TRACKING_KEYS:
+        if key in mine:
+            f = base.get(key, math.nan)
+            rows.append([label(key), fmt(key, mine[key]), fmt(key, f), ratio_text(mine[key], f)])
+    for part, m in parts.items():
+        v, f = m["rms"], floor_parts.get(part, {}).get("rms", math.nan)
+        rows.append([label("rms", part), fmt("rms", v), fmt("rms", f), ratio_text(v, f)])
+    return rows
+
+
 # -- drawing ---------------------------------------------------------------------------------
 
 
