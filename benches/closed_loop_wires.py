@@ -11,9 +11,10 @@ ANPMPC, the PID and the oracle floor, and print the RMS against `strain_true` fr
 from `random_wire(K)`, K = first .. first + N - 1: wires that are not in this repository,
 for the pipeline as a user with another wire runs it. `--seeds` runs every experiment with
 each plant seed (its noise and disturbances; the identification keeps seed 1) and prints the
-means. A run in parts (the steps' staircase and jumps) has a row per part too, not counted in
-the summary line. A second table has the steps' current slew, mean settling time and settled
-RMS. The
+means. `--scenario` runs every closed-loop experiment under that disturbance scenario
+(docs/experiments.md; default: each experiment's own). A run in parts (the steps' staircase and
+jumps) has a row per part too, not counted in the summary line. A second table has the steps'
+current slew, mean settling time and settled RMS, the oracle's beside them (its floor). The
 numbers in docs/mpc.md ("Closed loop on the simulated wires", "Wires not in this repository")
 come from this script.
 """
@@ -80,12 +81,12 @@ Rows = list[tuple[str, list[float]]]
 
 
 def run_wire(
-    job: tuple[str, PlantConfig, Path, str | None, tuple[int, ...]],
+    job: tuple[str, PlantConfig, Path, str | None, tuple[int, ...], str | None],
 ) -> tuple[tuple[float, float], Rows, Rows]:
     """Identifies one wire and runs every closed-loop experiment with each controller and
     plant seed; returns the current range it was identified over, the RMS rows and the step
-    figures (ANPMPC then PID per figure), means over the seeds."""
-    label, wire, out, settings, seeds = job
+    figures (ANPMPC, PID, oracle per figure), means over the seeds."""
+    label, wire, out, settings, seeds, scenario = job
     ident = identify.identify_simulated(wire, 1, actuator=experiments.ACTUATOR)
     s = ident.data.settings
     rows, steps = [], []
@@ -99,7 +100,14 @@ def run_wire(
                 path.unlink(missing_ok=True)
                 patch = settings if ctrl == "anpmpc" else None
                 experiments.run(
-                    name, ctrl, ident.model, path, plant=wire, seed=seed, settings_json=patch
+                    name,
+                    ctrl,
+                    ident.model,
+                    path,
+                    plant=wire,
+                    seed=seed,
+                    settings_json=patch,
+                    scenario=scenario,
                 )
                 run = RunData.from_mcap(path)
                 figs[ctrl].append(metrics_for_run(run))
@@ -110,7 +118,7 @@ def run_wire(
             rows.append((f"{name}, {part}", [float(np.mean(by_ctrl[c])) for c in CONTROLLERS]))
         if name == "steps":
             steps = [
-                (key, [float(np.nanmean([f[key] for f in figs[c]])) for c in CONTROLLERS[:2]])
+                (key, [float(np.nanmean([f[key] for f in figs[c]])) for c in CONTROLLERS])
                 for key, _, _ in STEP_FIGURES
             ]
     return (s.i_min_a, s.i_max_a), rows, steps
@@ -139,6 +147,7 @@ def main() -> None:
     wire_arguments(ap)
     ap.add_argument("--settings", help="controller settings patch (JSON) for the ANPMPC runs")
     ap.add_argument("--seeds", default="1", help="plant seeds of the experiments (means shown)")
+    ap.add_argument("--scenario", help="disturbance scenario (default: each experiment's own)")
     args = ap.parse_args()
     seeds = tuple(int(v) for v in args.seeds.split(","))
     out = Path(args.out or tempfile.mkdtemp(prefix="smactl-wires-"))
@@ -146,7 +155,7 @@ def main() -> None:
     t0 = time.perf_counter()
     print("| wire | current range | experiment | ANPMPC | PID | oracle |")
     print("| --- | --- | --- | --- | --- | --- |")
-    jobs = [(label, wire, out, args.settings, seeds) for label, wire in wires]
+    jobs = [(label, wire, out, args.settings, seeds, args.scenario) for label, wire in wires]
     ahead, ratios, step_rows = 0, [], []
     with ProcessPoolExecutor(max(1, args.jobs)) as pool:
         for (label, _), (span, rows, steps) in zip(wires, pool.map(run_wire, jobs), strict=True):
@@ -166,12 +175,12 @@ def main() -> None:
     print(
         f"{math.exp(sum(ratios) / max(n, 1)):.2f}; {time.perf_counter() - t0:.0f} s; logs in {out}"
     )
-    heads = " | ".join(f"{h} (ANPMPC / PID)" for _, h, _ in STEP_FIGURES)
+    heads = " | ".join(f"{h} (ANPMPC / PID / oracle)" for _, h, _ in STEP_FIGURES)
     print(f"\n| wire | {heads} |")
     print("| --- |" + " --- |" * len(STEP_FIGURES))
     for label, steps in step_rows:
         pairs = zip(steps, STEP_FIGURES, strict=True)
-        cells = [f"{a:{fmt}} / {b:{fmt}}" for (_, (a, b)), (_, _, fmt) in pairs]
+        cells = [f"{a:{fmt}} / {b:{fmt}} / {c:{fmt}}" for (_, (a, b, c)), (_, _, fmt) in pairs]
         print(f"| {label} | " + " | ".join(cells) + " |")
     for label, wire in wires:
         if label.startswith("random"):

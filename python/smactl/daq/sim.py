@@ -183,14 +183,24 @@ def load_plant(spec: str) -> PlantConfig:
     return config
 
 
-def _read_plant_file(path: Path) -> dict[str, Any]:
+def read_table(path: Path, what: str, holds: str) -> dict[str, Any]:
+    """The table in a `.toml` file (TOML) or any other (JSON), e.g. a plant file or a
+    scenario: `ValueError` `PATH: cannot read the WHAT: why` or `PATH: a WHAT holds HOLDS`."""
     try:
         text = path.read_text(encoding="utf-8")
         doc = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
     except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise DaqError(f"{path}: cannot read the plant file: {e}") from e
+        raise ValueError(f"{path}: cannot read the {what}: {e}") from e
     if not isinstance(doc, dict):
-        raise DaqError(f"{path}: a plant file holds an object with `preset` and `params`")
+        raise ValueError(f"{path}: a {what} holds {holds}")
+    return doc
+
+
+def _read_plant_file(path: Path) -> dict[str, Any]:
+    try:
+        doc = read_table(path, "plant file", "an object with `preset` and `params`")
+    except ValueError as e:
+        raise DaqError(str(e)) from e
     extra = sorted(set(doc) - {"preset", "params", "input", "supply_v", "supply_sag"})
     if extra:
         raise DaqError(

@@ -1,7 +1,10 @@
 """The experiments layer: the thesis experiments on the simulated wire, the demo, the report.
 
-- `runs`: the experiments (references, disturbances) and `run`, one closed- or open-loop run
-  on `SimBackend` (its names are re-exported here: `smactl.experiments.run`, `.define`, ...).
+- `runs`: the experiments (references, default scenarios) and `run`, one closed- or open-loop
+  run on `SimBackend` or another simulated backend (its names are re-exported here:
+  `smactl.experiments.run`, `.define`, ...).
+- `scenarios`: the disturbance scenarios (cooling and load profiles as data, seeded);
+  `evaluate`: `smactl evaluate`, a grid of runs against the PID and the oracle floor.
 - `demo`: `smactl demo`, identification, every experiment and the sensing demo end to end.
 - `report`: figures of a run log and the demo's report; `plots`: its SVG plots.
 
@@ -24,6 +27,7 @@ from smactl.experiments.runs import (
     TS,
     Experiment,
     RunResult,
+    apply_disturbances,
     define,
     log_name,
     lossless,
@@ -48,6 +52,7 @@ __all__ = [
     "TS",
     "Experiment",
     "RunResult",
+    "apply_disturbances",
     "define",
     "log_name",
     "lossless",

@@ -41,6 +41,10 @@ EXPERIMENTS: tuple[str, ...] = ("steps", "sine-0.05hz", "sine-0.1hz", "sine-0.05
 #: Controllers in column order; others get their own column after these.
 CONTROLLERS: tuple[str, ...] = ("anpmpc", "pid")
 _COLUMN = {"anpmpc": "smactl ANPMPC", "pid": "PID", "oracle": "floor (oracle)"}
+#: The oracle's name in the experiments' logs (`smactl.experiments.ORACLE`).
+ORACLE = "oracle"
+#: The summary's column of the ANPMPC's tracking figures over the floor's.
+RATIO_COLUMN = "ANPMPC / floor"
 KINDS: tuple[str, ...] = ("identification", "prediction", "steps", "tracking")
 
 #: The thesis's measured numbers (SPEC section 9), in strain.
@@ -56,7 +60,9 @@ _ORACLE_NOTE = (
     " The floor (oracle) column is a minimum-time bang-bang controller that reads the simulated"
     " wire's true strain (no noise, no model) with the same current limits and period: a"
     " figure near it is limited by the wire (heating and cooling rates), not by the controller;"
-    " a thesis figure below it cannot be reached on this wire with these references."
+    " a thesis figure below it cannot be reached on this wire with these references. The"
+    " ANPMPC / floor column is the ANPMPC's tracking figure over the floor's: how much of it is"
+    " the controller's (1: none)."
 )
 _PRED_KEYS = (
     "npm_rms",
@@ -473,6 +479,17 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines)
 
 
+#: The figures of a closed-loop run that say how well it tracked (each reported beside the
+#: oracle's floor, with the ratio, where the floor was run).
+TRACKING_KEYS: tuple[str, ...] = ("rms", "max_error", "settled_rms")
+
+
+def ratio_text(value: float, floor: float) -> str:
+    """`value / floor` as the reports print it (n/a without both)."""
+    ok = math.isfinite(value) and math.isfinite(floor) and floor > 0
+    return f"{value / floor:.2f}" if ok else "n/a"
+
+
 # -- the summary table -----------------------------------------------------------------------
 
 _STEP_KEYS = ("settling_time_s_mean", "settling_time_s_max", "settled_rms", "unsettled_steps")
@@ -506,18 +523,32 @@ def pooled_prediction(section: PredictionSection) -> dict[str, float]:
     return prediction_figures(joined)
 
 
+def _with_ratio(
+    row: list[str], key: str, figs: Mapping[str, Mapping[str, float]], ctrls: Sequence[str]
+) -> list[str]:
+    """`row` with the "ANPMPC / floor" cell when the oracle was run (`ctrls` has it): the
+    ratio for a tracking figure (`TRACKING_KEYS`), a dash for the others."""
+    if ORACLE not in ctrls:
+        return row
+    mine, floor = figs.get("anpmpc", {}), figs.get(ORACLE, {})
+    ok = key in TRACKING_KEYS and key in mine and key in floor
+    return [*row, ratio_text(mine[key], floor[key]) if ok else DASH]
+
+
 def summary_rows(sections: ReportSections) -> tuple[list[str], list[list[str]]]:
-    """The summary table: metric | thesis | one column per controller."""
+    """The summary table: metric | thesis | one column per controller, and when the oracle
+    was run, the ANPMPC's tracking figures over the floor's (`ANPMPC / floor`)."""
     ctrls = _controllers(sections.experiments)
     header = ["metric", "thesis", *(_COLUMN.get(c, c.upper()) for c in ctrls)]
+    if ORACLE in ctrls:
+        header.append(RATIO_COLUMN)
     blank = [DASH] * (len(ctrls) - 1)
     rows: list[list[str]] = []
     if sections.prediction is not None:
         pred = pooled_prediction(sections.prediction)
         for key in _PRED_KEYS:
-            rows.append(
-                [label(key) + " [model]", _THESIS_TEXT.get(key, DASH), fmt(key, pred[key]), *blank]
-            )
+            row = [label(key) + " [model]", _THESIS_TEXT.get(key, DASH), fmt(key, pred[key])]
+            rows.append(_with_ratio([*row, *blank], key, {}, ctrls))
     results = {
         (e.experiment, e.controller.lower()): _experiment_metrics(e) for e in sections.experiments
     }
@@ -526,14 +557,13 @@ def summary_rows(sections: ReportSections) -> tuple[list[str], list[list[str]]]:
         windows = windows_from_events(runs[0].run)
         parts = [w.label for w in windows] if len(windows) > 1 else []
         keys = ["rms", "max_error"] + (list(_STEP_KEYS) if exp == "steps" else [])
+        figs = {c: results[(exp, c)] for c in ctrls if (exp, c) in results}
         for key in [*keys, *_EFFORT_KEYS]:
-            vals = [
-                fmt(key, results[(exp, c)][key]) if (exp, c) in results else DASH for c in ctrls
-            ]
+            vals = [fmt(key, figs[c][key]) if c in figs else DASH for c in ctrls]
             # A thesis figure given for one of the run's parts is shown there only.
             moved = any(f"{exp}.{part}.{key}" in THESIS for part in parts)
             thesis = DASH if moved else _THESIS_TEXT.get(f"{exp}.{key}", DASH)
-            rows.append([label(key, exp), thesis, *vals])
+            rows.append(_with_ratio([label(key, exp), thesis, *vals], key, figs, ctrls))
         rows += _part_rows(exp, runs, ctrls, parts)
     return header, rows
 
@@ -571,19 +601,11 @@ def _part_rows(
                 fmt(key, figs[c][part][key]) if part in figs.get(c, {}) else DASH for c in ctrls
             ]
             thesis = _THESIS_TEXT.get(f"{exp}.{part}.{key}", DASH)
-            rows.append([label(key, f"{exp}, {part}"), thesis, *vals])
+            here = {c: f[part] for c, f in figs.items() if part in f}
+            rows.append(
+                _with_ratio([label(key, f"{exp}, {part}"), thesis, *vals], key, here, ctrls)
+            )
     return rows
-
-
-#: The figures of a closed-loop run that say how well it tracked (each reported beside the
-#: oracle's floor, with the ratio, where the floor was run).
-TRACKING_KEYS: tuple[str, ...] = ("rms", "max_error", "settled_rms")
-
-
-def ratio_text(value: float, floor: float) -> str:
-    """`value / floor` as the reports print it (n/a without both)."""
-    ok = math.isfinite(value) and math.isfinite(floor) and floor > 0
-    return f"{value / floor:.2f}" if ok else "n/a"
 
 
 def floor_rows(run: RunData, floor: RunData | None, kind: str | None = None) -> list[list[str]]:
@@ -821,8 +843,13 @@ def _experiment_md(
     ctrls = [e.controller.lower() for e in runs]
     metrics = [_experiment_metrics(e) for e in runs]
     keys = [k for k in _FORMATS if k in metrics[0] and k not in ("curves",)]
-    rows = [[label(k), *(fmt(k, m[k]) for m in metrics)] for k in keys]
-    parts = [f"## {name}\n\n" + _table(["figure", *(_COLUMN.get(c, c) for c in ctrls)], rows)]
+    by_ctrl = dict(zip(ctrls, metrics, strict=True))
+    rows = [
+        _with_ratio([label(k), *(fmt(k, m[k]) for m in metrics)], k, by_ctrl, ctrls) for k in keys
+    ]
+    header = ["figure", *(_COLUMN.get(c, c) for c in ctrls)]
+    header += [RATIO_COLUMN] if ORACLE in ctrls else []
+    parts = [f"## {name}\n\n" + _table(header, rows)]
     for e, figs in zip(runs, figures, strict=True):
         title = f"{name}, {_COLUMN.get(e.controller.lower(), e.controller)}"
         parts.append(f"### {title}\n\n" + _md_figures(figs))

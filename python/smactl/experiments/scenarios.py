@@ -36,9 +36,7 @@ load = 0.25            # relative, on each load step
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -50,6 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from smactl import _core
 from smactl.config.problems import from_validation
+from smactl.daq.sim import read_table
 
 #: The wire stage loads are given on (`stage_n`): its spring rate is the reference.
 REFERENCE_WIRE = "flexinol_90c"
@@ -318,10 +317,7 @@ def load(spec: str) -> Scenario:
             f"scenario {spec!r}: neither a built-in one ({', '.join(BUILTIN)}) nor a file"
         )
     try:
-        text = path.read_text(encoding="utf-8")
-        doc = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ScenarioError(f"{path}: cannot read the scenario: {e}") from None
-    if not isinstance(doc, dict):
-        raise ScenarioError(f"{path}: a scenario is a table/object, got {type(doc).__name__}")
+        doc = read_table(path, "scenario", "a table (TOML) or an object (JSON)")
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
     return parse(doc, str(path))
