@@ -271,7 +271,9 @@ BUILTIN: dict[str, dict[str, Any]] = {
     "tube-stage": {
         "name": "tube-stage",
         # x1.2 on the mean: at the plant's TUBE_REMOVED_FACTOR (1.6) the wire cannot reach
-        # the sine's hot end at 500 mA (docs/mpc.md).
+        # the sine's hot end at 500 mA (steady strain 0.0136 against a setpoint of 0.0096
+        # on flexinol_90c), and at x1.3 the oracle's floor is 0.0015, above the thesis's
+        # 0.0012: its tracking under the tube removed implies a reachable reference.
         "notes": "tube removed at 50 s (cooling x1.2, fluctuating 15 %); spring pre-tension "
         "+1 N at 90 s, -1 N at 130 s (stage moves, scaled to the wire's spring)",
         "cooling": [{"t_s": 50.0, "factor": 1.2, "fluctuation_rms": 0.15}],

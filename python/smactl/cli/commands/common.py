@@ -36,13 +36,13 @@ def finite_argument(
 
 
 def progress_bar(
-    total: int, desc: str, enabled: bool = True
+    total: int, desc: str, enabled: bool = True, unit: str = "step"
 ) -> tuple[Callable[[int, int], None], Any]:
     """A `progress(done, total)` callback backed by a tqdm bar on stderr, and the bar (close it)."""
     bar = tqdm(
         total=total,
         desc=desc,
-        unit="step",
+        unit=unit,
         disable=not enabled,
         file=sys.stderr,
         mininterval=0.5,

@@ -99,7 +99,9 @@ def _print_figures(path: Path, controller: str, run_floor: Any) -> None:
     width = max(len(r[0]) for r in [head, *rows])
     for r in [head, *rows]:
         print(f"{r[0]:<{width}}  " + "  ".join(f"{c:>14}" for c in r[1:]))
-    if floor is None:
+    if controller == experiments.ORACLE:
+        print("(this run is the oracle: the floor itself)")
+    elif floor is None:
         print("(--no-floor: the oracle was not run)")
 
 
@@ -143,8 +145,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             model = load_model(args.model)
         except ModelError as e:
             fail(str(e))
-    update, bar = progress_bar(0, "evaluate", not args.quiet)
-    bar.unit = "run"
+    update, bar = progress_bar(0, "evaluate", not args.quiet, unit="run")
 
     def progress(done: int, total: int) -> None:
         bar.total = total
