@@ -336,3 +336,53 @@ def test_evaluate_refuses_a_bad_grid(
     assert e.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_plugin_backend_is_a_wire_of_sim_and_evaluate(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    rig = ["--backend-options", '{"seed": 3}']
+    out = tmp_path / "ev"
+    args = ["--model", str(MODEL), "--seeds", "1", "--scenarios", "wave-load", "--quiet"]
+    grid = ["--backends", "scenario_rig:PlantRig", *rig, "--duration", "15", "--out", str(out)]
+    assert main(["evaluate", *args, *grid]) == 0
+    cells = json.loads((out / "evaluate.json").read_text())["cells"]
+    assert [c["wire"] for c in cells] == ["flexinol_90c", "scenario_rig:PlantRig"]
+    log = out / "logs" / "scenario_rig:PlantRig" / "wave-load" / "seed-1"
+    run = RunData.from_mcap(log / "sine-0.05hz-disturbed--oracle.mcap")
+    assert run.run_info["plant"] == "scenario_rig:PlantRig"
+    scale = WireScale.of_diameter(load_default_model().thermal.diameter_m)
+    want = scenarios.load("wave-load").realise(
+        1, scale, round(15 / experiments.TS) * experiments.TS
+    )
+    assert json.loads(run.attachments["scenario.json"])["events"] == json.loads(
+        json.dumps(want.to_json())
+    )
+    assert cells[1]["oracle_rms"] == pytest.approx(metrics_for_run(run)["rms"], rel=1e-12)
+    capsys.readouterr()
+    # `smactl sim` on it, with its floor on a fresh rig.
+    sim = ["sim", "sine-0.05hz", "--model", str(MODEL), "--duration", "14", "--quiet"]
+    assert (
+        main(
+            [
+                *sim,
+                "--backend",
+                "scenario_rig:PlantRig",
+                *rig,
+                "--scenario",
+                "wave-load",
+                "--out",
+                str(tmp_path / "s.mcap"),
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    line = next(x for x in text.splitlines() if x.startswith("RMS error"))
+    assert "n/a" not in line and len(line.split()) == 6
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--backends", "scenario_rig:PlantRig", "--out", str(tmp_path / "y")])
+    assert "give a model (--model)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*sim, "--backend", "no_such_module:Rig", "--out", str(tmp_path / "z.mcap")])
+    assert "cannot import module 'no_such_module'" in capsys.readouterr().err

@@ -14,7 +14,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from smactl import _core
+from smactl.daq.plugins import create_backend, resolve_backend
 from smactl.daq.sim import PlantConfig, load_plant
 from smactl.experiments import runs, scenarios
 from smactl.experiments.report import metrics_for_run
@@ -43,16 +44,21 @@ Progress = Callable[[int, int], None]
 @dataclass(frozen=True)
 class Grid:
     """What to run: wires (presets or plant files), experiments, scenarios (built-in names,
-    files, or `default`), plant seeds; `duration_s` cuts every run short (None: whole)."""
+    files, or `default`), plant seeds; `duration_s` cuts every run short (None: whole);
+    `backends`: third-party simulated backends (`module:Class`, each built with
+    `backend_options`) as further wires, on which the seeds vary the scenarios only."""
 
     wires: tuple[str, ...]
     experiments: tuple[str, ...]
     scenarios: tuple[str, ...]
     seeds: tuple[int, ...]
     duration_s: float | None = None
+    backends: tuple[str, ...] = ()
+    backend_options: Mapping[str, Any] = field(default_factory=dict)
 
-    def check(self) -> tuple[dict[str, PlantConfig], dict[str, Scenario | None]]:
-        """The wires and scenarios loaded (a bad one raises `ValueError` naming it)."""
+    def check(self) -> tuple[dict[str, Wire], dict[str, Scenario | None]]:
+        """The wires and scenarios loaded (a bad one raises `ValueError` or `DaqError`, a
+        backend that does not resolve `PluginError`, naming it)."""
         for name, items in (
             ("wires", self.wires),
             ("experiments", self.experiments),
@@ -75,9 +81,24 @@ class Grid:
             math.isfinite(self.duration_s) and self.duration_s > 0
         ):
             raise ValueError(f"duration {self.duration_s!r}: must be a positive number of seconds")
-        wires = {_wire_label(w): load_plant(w) for w in self.wires}
+        wires: dict[str, Wire] = {_wire_label(w): load_plant(w) for w in self.wires}
+        for name in self.backends:
+            resolve_backend(name)
+            wires[name] = BackendWire(name, dict(self.backend_options))
         scens = {s: None if s == DEFAULT else scenarios.load(s) for s in self.scenarios}
         return wires, scens
+
+
+@dataclass(frozen=True)
+class BackendWire:
+    """A wire behind a third-party simulated backend: a fresh `name(**options)` per run."""
+
+    name: str
+    options: Mapping[str, Any]
+
+
+#: A grid's wire: smactl's simulated plant, or another simulated backend.
+Wire = PlantConfig | BackendWire
 
 
 def _wire_label(spec: str) -> str:
@@ -151,14 +172,15 @@ _RATIOS = {
 
 #: One run: (wire label, plant, model JSON, experiment, scenario spec or None, seed,
 #: controller, log path, duration).
-_Job = tuple[str, PlantConfig, str, str, Scenario | None, int, str, Path, float | None]
+_Job = tuple[str, Wire, str, str, Scenario | None, int, str, Path, float | None]
 
 
-def _identify(job: tuple[str, PlantConfig, Path]) -> str:
+def _identify(job: tuple[str, Wire, Path]) -> str:
     """Identifies one wire (seed 1, its own current range), saves the model; its JSON."""
     from smactl.model import identify, save_model
 
     _, wire, path = job
+    assert isinstance(wire, PlantConfig)
     model = identify.identify_simulated(wire, 1, actuator=runs.ACTUATOR).model
     save_model(model, path)
     return model.to_json()
@@ -169,12 +191,15 @@ def _run(job: _Job) -> dict[str, float]:
     _, wire, model_json, exp, scen, seed, ctrl, path, duration = job
     path.parent.mkdir(parents=True, exist_ok=True)
     path.unlink(missing_ok=True)
+    where: dict[str, Any] = {"plant": wire}
+    if isinstance(wire, BackendWire):
+        where = {"backend": create_backend(wire.name, wire.options)}
     runs.run(
         exp,
         ctrl,
         _core.Model.from_json(model_json),
         path,
-        plant=wire,
+        **where,
         seed=seed,
         scenario=scen,
         duration_s=duration,
@@ -217,6 +242,11 @@ def evaluate(
     one model for every wire instead of identifying each. `jobs` > 1 runs that many processes
     (spawned: a script calling this needs the `if __name__ == "__main__"` guard)."""
     wires, scens = grid.check()
+    if grid.backends and model is None:
+        raise ValueError(
+            f"backends {list(grid.backends)}: give a model (--model): only smactl's own "
+            "simulated wires are identified here"
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs_n = len(wires) * len(grid.experiments) * len(scens) * len(grid.seeds) * len(CONTROLLERS)

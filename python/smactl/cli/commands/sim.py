@@ -5,6 +5,7 @@ report) and `smactl evaluate` (wires x seeds x scenarios, against the PID and th
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import Any
 from smactl import experiments
 from smactl.cli.commands.common import fail, progress_bar
 from smactl.daq.base import DaqError
+from smactl.daq.plugins import PluginError, create_backend
 from smactl.daq.sim import PlantConfig, load_plant
 from smactl.experiments.scenarios import Scenario, ScenarioError
 from smactl.model import ModelError, load_model
@@ -23,6 +25,19 @@ def _plant(spec: str) -> PlantConfig:
         return load_plant(spec)
     except DaqError as e:
         fail(f"--plant {e}")
+
+
+def _backend_options(text: str | None) -> dict[str, Any]:
+    """`--backend-options`: a JSON object of the backend's keyword arguments."""
+    if text is None:
+        return {}
+    try:
+        doc = json.loads(text)
+    except ValueError as e:
+        fail(f"--backend-options {text!r}: not JSON: {e}")
+    if not isinstance(doc, dict):
+        fail(f"--backend-options {text!r}: a JSON object of the backend's options")
+    return doc
 
 
 def _scenario(spec: str | None) -> Scenario | None:
@@ -52,9 +67,15 @@ def _sim(args: argparse.Namespace) -> int:
     closed = args.experiment not in experiments.OPEN_LOOP
     with_floor = closed and controller != experiments.ORACLE and not args.no_floor
 
+    options = _backend_options(args.backend_options)
+    if args.backend_options is not None and args.backend is None:
+        fail("--backend-options needs --backend")
+
     def one(ctrl: str, path: str | Path) -> experiments.RunResult:
         update, bar = progress_bar(total, f"{args.experiment} {ctrl}", not args.quiet)
         try:
+            # A fresh backend per run (the floor's too): a backend is opened once.
+            backend = None if args.backend is None else create_backend(args.backend, options)
             return experiments.run(
                 args.experiment,
                 ctrl,
@@ -67,8 +88,9 @@ def _sim(args: argparse.Namespace) -> int:
                 duration_s=args.duration,
                 progress=update,
                 scenario=scenario,
+                backend=backend,
             )
-        except (ValueError, FileExistsError, DaqError) as e:
+        except (ValueError, FileExistsError, DaqError, PluginError) as e:
             fail(str(e))
         finally:
             bar.close()
@@ -133,9 +155,11 @@ def _evaluate(args: argparse.Namespace) -> int:
             scenarios=ev.parse_list(args.scenarios, "--scenarios"),
             seeds=ev.parse_list(args.seeds, "--seeds", int),
             duration_s=args.duration,
+            backends=ev.parse_list(args.backends or "", "--backends"),
+            backend_options=_backend_options(args.backend_options),
         )
         grid.check()
-    except (ValueError, DaqError) as e:
+    except (ValueError, DaqError, PluginError) as e:
         fail(str(e))
     if not 1 <= args.jobs <= 64:
         fail(f"--jobs {args.jobs}: must be 1..64")
@@ -153,7 +177,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     try:
         res = ev.evaluate(grid, args.out, model=model, jobs=args.jobs, progress=progress)
-    except (ValueError, DaqError, OSError) as e:
+    except (ValueError, DaqError, PluginError, OSError) as e:
         fail(str(e))
     finally:
         bar.close()
@@ -218,6 +242,15 @@ def register(sub: Any) -> None:
         "sine-0.05hz-disturbed, none for the others); seeded variations use --seed",
     )
     p.add_argument(
+        "--backend",
+        metavar="MODULE:CLASS",
+        help="run on a third-party simulated backend instead of the sim one (--plant unused; "
+        "its disturbances through its optional schedule_disturbances, docs/plugins.md)",
+    )
+    p.add_argument(
+        "--backend-options", metavar="JSON", help="keyword arguments of --backend, a JSON object"
+    )
+    p.add_argument(
         "--no-floor",
         action="store_true",
         help="do not run the oracle: by default a closed-loop run is followed by the oracle's "
@@ -278,6 +311,15 @@ def register(sub: Any) -> None:
         "(default %(default)s)",
     )
     e.add_argument("--model", help="one model file for every wire instead of identifying each")
+    e.add_argument(
+        "--backends",
+        metavar="MODULE:CLASS,...",
+        help="third-party simulated backends as further wires (needs --model; the seeds vary "
+        "the scenarios only; docs/plugins.md, 'Disturbances')",
+    )
+    e.add_argument(
+        "--backend-options", metavar="JSON", help="keyword arguments of each --backends class"
+    )
     e.add_argument(
         "--duration",
         type=float,
