@@ -73,6 +73,36 @@ def test_a_bad_spec_is_refused_naming_the_key_and_value(doc: dict, words: list[s
         assert w in text, (w, text)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    factor=st.floats(-10, 10, allow_nan=False),
+    amplitude=st.floats(-1, 2, allow_nan=False),
+    mpa=st.floats(-1000, 1000, allow_nan=False),
+)
+def test_values_are_accepted_exactly_within_their_documented_ranges(
+    factor: float, amplitude: float, mpa: float
+) -> None:
+    doc = {
+        "name": "h",
+        "cooling": [{"t_s": 1.0, "factor": factor}],
+        "cooling_wave": [{"start_s": 5.0, "amplitude": amplitude, "period_s": 17.0}],
+        "load": [{"t_s": 2.0, "delta_mpa": mpa}],
+    }
+    bad = {
+        "cooling[0].factor": not 0 < factor <= 5,
+        "cooling_wave[0].amplitude": not 0 <= amplitude <= 0.9,
+        "load[0].delta_mpa": not -300 <= mpa <= 300,
+    }
+    if not any(bad.values()):
+        d = scenarios.parse(doc).realise(None, REF, 30.0)
+        assert d.cooling[0] == (1.0, factor, 0.0) and d.load[0][0] == 2.0
+        return
+    with pytest.raises(ScenarioError) as e:
+        scenarios.parse(doc)
+    for key, wrong in bad.items():
+        assert (f"{key} = " in str(e.value)) == wrong, (key, str(e.value))
+
+
 def test_scenario_files_and_their_errors(tmp_path: Path) -> None:
     good = tmp_path / "s.toml"
     good.write_text('name = "mine"\n[[load]]\nt_s = 20.0\ndelta_mpa = 40.0\n')
