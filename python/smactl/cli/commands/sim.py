@@ -186,6 +186,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _backend_arguments(p: argparse.ArgumentParser, flag: str, metavar: str, text: str) -> None:
+    """`flag` (third-party simulated backends) and `--backend-options` (their JSON kwargs)."""
+    p.add_argument(flag, metavar=metavar, help=text)
+    p.add_argument("--backend-options", metavar="JSON", help=f"keyword arguments of {flag} (JSON)")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--plant",
@@ -241,14 +247,12 @@ def register(sub: Any) -> None:
         "(docs/experiments.md; default: the experiment's own, tube-stage for "
         "sine-0.05hz-disturbed, none for the others); seeded variations use --seed",
     )
-    p.add_argument(
+    _backend_arguments(
+        p,
         "--backend",
-        metavar="MODULE:CLASS",
-        help="run on a third-party simulated backend instead of the sim one (--plant unused; "
+        "MODULE:CLASS",
+        "run on a third-party simulated backend instead of the sim one (--plant unused; "
         "its disturbances through its optional schedule_disturbances, docs/plugins.md)",
-    )
-    p.add_argument(
-        "--backend-options", metavar="JSON", help="keyword arguments of --backend, a JSON object"
     )
     p.add_argument(
         "--no-floor",
@@ -311,14 +315,12 @@ def register(sub: Any) -> None:
         "(default %(default)s)",
     )
     e.add_argument("--model", help="one model file for every wire instead of identifying each")
-    e.add_argument(
+    _backend_arguments(
+        e,
         "--backends",
-        metavar="MODULE:CLASS,...",
-        help="third-party simulated backends as further wires (needs --model; the seeds vary "
+        "MODULE:CLASS,...",
+        "third-party simulated backends as further wires (needs --model; the seeds vary "
         "the scenarios only; docs/plugins.md, 'Disturbances')",
-    )
-    e.add_argument(
-        "--backend-options", metavar="JSON", help="keyword arguments of each --backends class"
     )
     e.add_argument(
         "--duration",
