@@ -63,7 +63,7 @@ class Rig:
     #: The actuator's model file.
     model: Path
     emulator: DeviceEmulator | None = None
-    #: Per period: the fault kinds active at its read.
+    #: Per period: the fault kinds active at its read or its command.
     active: list[tuple[str, ...]] = field(default_factory=list)
     #: Per period (CAN): the emulator's applied current when the period began.
     device_a: list[float] = field(default_factory=list)
@@ -89,7 +89,10 @@ class Rig:
             self.emulator.sync()  # the frames sent so far taken, however loaded the machine
             self.device_a.append(self.emulator.state(0)[0])
         self.loop.period()
-        self.active.append(self.daq.last_active)
+        # At its read or its command: a fault that began between them acts on this period.
+        self.active.append(
+            tuple(dict.fromkeys(self.daq.last_active + self.daq.last_command_active))
+        )
         self.loop.advance(TS)
 
     def run_for(self, seconds: float) -> None:

@@ -272,6 +272,9 @@ class FaultBackend:
         self._driven: dict[str, float] = {}
         #: The kinds active at the last read (for a test to know when one began).
         self.last_active: tuple[str, ...] = ()
+        #: The fault kinds active at the last `command()` (a fault can begin between a
+        #: period's read and its command).
+        self.last_command_active: tuple[str, ...] = ()
 
     # -- time ---------------------------------------------------------------------------------
 
@@ -343,6 +346,7 @@ class FaultBackend:
     def command(self, currents: Mapping[str, float]) -> None:
         """The currents to the inner backend, as the active faults let them through."""
         active = self._active()
+        self.last_command_active = tuple(f.spec.kind for f in active)
         out = dict(currents)
         for f in active:
             kind, name = f.spec.kind, f.spec.actuator
