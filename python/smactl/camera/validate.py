@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +56,11 @@ class StageResult:
             raise CameraError(f"only {int(ok.sum())} good sample(s): no figure to give")
         e = self.error_mm()[ok]
         s, c = self.stage_mm[ok], self.camera_mm[ok]
+        if np.ptp(s) <= 0:
+            raise CameraError(
+                f"the {int(ok.sum())} good samples are all at one stage position: no slope to fit "
+                f"(bad: {'; '.join(r for _, r in self.bad[:3])})"
+            )
         slope, icpt = np.polyfit(s, c, 1)
         resid = c - (slope * s + icpt)
         return {
@@ -106,7 +111,7 @@ class SyntheticStage:
     that across the frame."""
 
     lens: Lens = THESIS_LENS
-    views: int = 16
+    views: int = 24
     board: Board = field(default_factory=Board)
     radial: int = 3
     spacing_error: float = 0.01
@@ -140,20 +145,19 @@ def synthetic_stage(
     cal = _calibrate_rendered(stage, board_progress)
     marker = Marker(spacing_mm=1.0 + stage.spacing_error, tilt_deg=stage.tilt_deg)
     camera = SyntheticCamera(marker, stage.lens, THESIS_ROI, stage.effects)
-    tracker = MarkerTracker(cal.lens, MarkerSettings(THESIS_ROI))
     positions = stage_positions(stage.travel_mm, stage.cycles, stage.steps)
+    # The stage's steps are known: a jump is one larger than two of them.
+    jump = max(0.5, 2.0 * stage.travel_mm / stage.steps)
+    tracker = MarkerTracker(cal.lens, MarkerSettings(THESIS_ROI, max_jump_mm=jump))
     measured = np.full(len(positions), np.nan)
     bad: list[tuple[int, str]] = []
     base = stage.effects
     for k, x in enumerate(positions):
         phase = 2 * math.pi * k / len(positions)
-        light = Effects(
-            blur_px=base.blur_px,
-            exposure=base.exposure,
+        light = replace(
+            base,
             gain=base.gain * (1.0 + 0.5 * stage.light_swing * math.sin(phase)),
             gradient=0.5 * stage.light_swing * math.cos(phase),
-            read_noise_dn=base.read_noise_dn,
-            shot_noise=base.shot_noise,
         )
         sample = tracker.measure(camera.frame(float(x), seed=1000 + k, effects=light))
         if sample.ok:

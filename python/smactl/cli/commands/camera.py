@@ -70,9 +70,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     board = BoardSpec.parse(args.board, args.square)
     out = _out(args.out, args.force)
+    views = [(p, _read(p)) for p in args.images]
     update, bar = progress_bar(len(args.images), "finding corners", not args.quiet)
     try:
-        views = [(p, _read(p)) for p in args.images]
         cal = calibrate(views, board, args.holdout, args.radial, update)
     finally:
         bar.close()
@@ -395,6 +395,24 @@ def _marker_options(p: argparse.ArgumentParser, calibration_required: bool) -> N
     )
 
 
+def _stage_options(
+    p: argparse.ArgumentParser, what: str, cycles: int, steps: int, spacing_error: float
+) -> None:
+    """The synthetic stage's motion and the marker's print error (defaults per command)."""
+    p.add_argument("--travel", type=float, default=4.0, help=f"{what}: travel (mm, default 4)")
+    p.add_argument(
+        "--cycles", type=int, default=cycles, help=f"{what}: back-and-forth cycles ({cycles})"
+    )
+    p.add_argument("--steps", type=int, default=steps, help=f"{what}: frames a way ({steps})")
+    p.add_argument(
+        "--spacing-error",
+        type=float,
+        default=spacing_error,
+        help=f"{what}: the printed spacing's relative error (default {spacing_error:g}: "
+        f"{1 + spacing_error:g} mm printed, 1 mm assumed)",
+    )
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="overwrite the output")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -496,17 +514,9 @@ def register(sub: Any) -> None:
         help="a recorded stage: columns frame (image beside the CSV) and stage_mm",
     )
     _marker_options(p, False)
-    p.add_argument("--travel", type=float, default=4.0, help="synthetic travel (mm, default 4)")
-    p.add_argument("--cycles", type=int, default=2, help="back-and-forth cycles (default 2)")
-    p.add_argument("--steps", type=int, default=20, help="frames per way (default 20)")
-    p.add_argument(
-        "--spacing-error",
-        type=float,
-        default=0.01,
-        help="the printed spacing's relative error (default 0.01: 1.01 mm)",
-    )
+    _stage_options(p, "synthetic", 2, 20, 0.01)
     p.add_argument("--tilt", default="1,1", help="the marker's tilt DEG_X,DEG_Y (default 1,1)")
-    p.add_argument("--views", type=int, default=16, help="rendered boards (default 16)")
+    p.add_argument("--views", type=int, default=24, help="rendered boards (default 24)")
     p.add_argument(
         "--radial",
         type=int,
@@ -527,16 +537,8 @@ def register(sub: Any) -> None:
     )
     p.add_argument("what", choices=("boards", "stage"))
     p.add_argument("--out", required=True, metavar="DIR", help="the folder (made if missing)")
-    p.add_argument("--views", type=int, default=16, help="boards: how many (default 16)")
+    p.add_argument("--views", type=int, default=24, help="boards: how many (default 24)")
     p.add_argument("--seed", type=int, default=0, help="boards: the poses' seed")
-    p.add_argument("--travel", type=float, default=4.0, help="stage: travel (mm, default 4)")
-    p.add_argument("--cycles", type=int, default=1, help="stage: cycles (default 1)")
-    p.add_argument("--steps", type=int, default=10, help="stage: frames per way (default 10)")
-    p.add_argument(
-        "--spacing-error",
-        type=float,
-        default=0.0,
-        help="stage: the printed spacing's relative error (default 0)",
-    )
+    _stage_options(p, "stage", 1, 10, 0.0)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run(_render))
