@@ -3,6 +3,7 @@ tracked in a region of interest, a synthetic camera that renders both, and the v
 against a linear stage. docs/camera.md says how to use it.
 
 Parts, each importing only those listed after it: `validate` (the linear-stage check) |
+`capture` (frames from a device, file or folder measured on their own thread) |
 `synthetic` (the renderer), `marker` (the per-frame measurement), `calibration` (board views to
 a calibration file), `lens` (intrinsics, distortion, region of interest), `opencv` (the lazy
 OpenCV import and `CameraError`).
