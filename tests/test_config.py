@@ -99,7 +99,7 @@ calibration = "missing.json"
         r"^daemon\.period_s = '0\.03': Input should be a valid number",
         r"^daemon\.log_flush_s = 2\.0: Input should be less than or equal to 1",
         r"^daemon\.colour = 'blue': unknown key \(allowed: period_s, ",
-        r"^daq\.backend = 'not a backend': must be one of sim, can, replay, fault or "
+        r"^daq\.backend = 'not a backend': must be one of sim, can, replay, fault, camera or "
         r"'module:Class'",
         r"^actuator\[0\]\.u_max_a = 0\.5: must be greater than u_min_a \(0\.6\) "
         r"\(actuator 'left'\)",

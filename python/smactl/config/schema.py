@@ -72,7 +72,7 @@ MAX_EXPERIMENT_CHARS = 256
 #: Names of actuators and sensors: they become MCAP topic segments (`/sma/NAME/state`).
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: Backend names built into smactl; anything else must be `module:Class`.
-BUILTIN_BACKENDS = ("sim", "can", "replay", "fault")
+BUILTIN_BACKENDS = ("sim", "can", "replay", "fault", "camera")
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][\w.]*$")
 
 Mode = Literal["mpc", "pid", "open-loop"]
@@ -240,7 +240,8 @@ class DaqConfig(_Section):
         "sim",
         description='"sim" (the simulated plant), "can" (python-can + the shipped DBC), '
         '"replay" (an MCAP log as the source), "fault" (another backend broken on a schedule: '
-        'docs/plugins.md) or "module:Class" (your own DaqBackend).',
+        'docs/plugins.md), "camera" (strain from cameras around another backend: '
+        'docs/camera.md) or "module:Class" (your own DaqBackend).',
     )
     options: dict[str, Any] = Field(
         default_factory=dict,
@@ -269,8 +270,10 @@ class DaqConfig(_Section):
 def _relative_files(backend: Any, options: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
     """`options` of `backend` with its file option resolved (see `DaqConfig.options`)."""
     inner = options.get("inner", "sim")
+    if backend == "camera" and isinstance(options.get("cameras"), dict):
+        options = {**options, "cameras": _camera_files(options["cameras"], info)}
     if (
-        backend == "fault"
+        backend in ("fault", "camera")
         and isinstance(inner, str)
         and isinstance(options.get("inner_options"), dict)
     ):
@@ -280,6 +283,24 @@ def _relative_files(backend: Any, options: dict[str, Any], info: ValidationInfo)
     if key and isinstance(v, str) and v and not _expand(Path(v)).is_absolute():
         return {**options, key: str(_resolve(Path(v), info))}
     return options
+
+
+def _camera_files(cameras: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+    """The camera backend's calibration files and file or folder sources, relative to the
+    config file's folder (a device, `/dev/videoN` or N, and `synthetic` are not files)."""
+    out: dict[str, Any] = {}
+    for name, spec in cameras.items():
+        if isinstance(spec, dict):
+            spec = dict(spec)
+            for key in ("calibration", "source"):
+                v = spec.get(key)
+                if not isinstance(v, str) or not v:
+                    continue
+                device = v.isdigit() or v.startswith("/dev/") or v == "synthetic"
+                if not (key == "source" and device) and not _expand(Path(v)).is_absolute():
+                    spec[key] = str(_resolve(Path(v), info))
+        out[name] = spec
+    return out
 
 
 def _check_name(value: str) -> str:

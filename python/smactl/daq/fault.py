@@ -160,8 +160,9 @@ class FaultSpec(BaseModel):
         return self.value if self.value is not None else DEFAULT_VALUE.get(self.kind, math.nan)
 
 
-class FaultOptions(BaseModel):
-    """`[daq.options]` of the `fault` backend."""
+class InnerOptions(BaseModel):
+    """The wrapped backend of a backend around another (`fault`, `camera`): its name and its
+    own options, both checked as the config's `[daq]` would be."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -169,7 +170,6 @@ class FaultOptions(BaseModel):
     inner_options: dict[str, Any] = Field(
         default_factory=dict, description="The wrapped backend's own options"
     )
-    faults: list[FaultSpec] = Field(default_factory=list, description="The faults, in order")
 
     @field_validator("inner")
     @classmethod
@@ -191,6 +191,12 @@ class FaultOptions(BaseModel):
             own = "; ".join(str(p).removeprefix("daq.options.") for p in problems)
             raise ValueError(f"invalid options of backend {inner!r}: {own}")
         return value
+
+
+class FaultOptions(InnerOptions):
+    """`[daq.options]` of the `fault` backend."""
+
+    faults: list[FaultSpec] = Field(default_factory=list, description="The faults, in order")
 
 
 def innermost(backend: str, options: Mapping[str, Any]) -> tuple[str, Mapping[str, Any], str]:

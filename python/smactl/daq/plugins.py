@@ -32,6 +32,7 @@ BUILTIN: dict[str, str] = {
     "can": "smactl.daq.can:CanBackend",
     "replay": "smactl.daq.replay:ReplayBackend",
     "fault": "smactl.daq.fault:FaultBackend",
+    "camera": "smactl.daq.camera:CameraBackend",
 }
 #: What `DaqBackend` requires, with the number of positional arguments each method takes
 #: (besides self) when called by the daemon.

@@ -1,0 +1,204 @@
+"""`camera`: the strain of some actuators from a camera (`smactl.camera`, thesis section 2.6),
+around any other backend, which still gives the input, current and voltage (and the strain of
+the others).
+
+```toml
+[daq]
+backend = "camera"
+[daq.options]
+inner = "can"                       # any backend name or module:Class
+[daq.options.inner_options]         # the inner backend's own [daq.options]
+[daq.options.cameras.wire1]
+source = "/dev/video0"              # a V4L2 device (or its index), a video file, an image
+                                    # folder, or "synthetic" (rendered at the wire's strain_true)
+calibration = "cal.json"            # `smactl camera calibrate` (synthetic: its own lens)
+roi = "0,263,1032,250"              # region of interest on the calibrated sensor
+spacing_mm = 1.0                    # the dots' spacing
+length_mm = 100.0                   # the wire's length
+strain_at_reference = 0.0           # the wire's strain at the reference (first good) frame
+fps = 60.0                          # device: requested; file/folder: replay rate
+exposure = 100                      # device: CAP_PROP_EXPOSURE (the driver's unit)
+```
+
+A device, file or folder is read and measured on its own thread (`smactl.camera.capture`);
+each read takes the newest frame's strain, its time the frame's capture time on the inner
+backend's clock (the inner reading's time less the frame's age), so the loop's staleness check
+judges the frame's age, not its arrival: dropped frames and a camera that stopped make the
+reading stale like any sensor's. A bad frame (dots not found, blurred, jumped) is a NaN strain.
+`latency_s` holds each camera's last ready-minus-capture time. Capture sources run on the wall
+clock: the inner backend must be hardware (or the sim with `realtime = true`).
+
+`synthetic` renders the marker (`smactl.camera.synthetic`: the thesis's sensor, region and lens)
+at the inner wire's `strain_true` x length on every read and measures it, on the backend's own
+time (for simulated wires: the whole closed loop on camera strain); its reference is the first
+read's `strain_true`, and `strain_at_reference` is not used.
+
+Not yet: the latency in the log and the controller's prediction advanced by it; frames logged
+as `foxglove.CompressedImage`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from smactl.camera.calibration import load_calibration
+from smactl.camera.capture import CameraCapture, CaptureSettings
+from smactl.camera.lens import THESIS_LENS, Lens, Roi
+from smactl.camera.marker import MarkerSettings, MarkerTracker
+from smactl.camera.opencv import CameraError
+from smactl.camera.synthetic import Marker, SyntheticCamera
+from smactl.daq.base import DaqBackend, DaqError, Sample
+from smactl.daq.fault import InnerOptions
+from smactl.daq.plugins import create_backend
+
+
+class CameraSpec(BaseModel):
+    """One actuator's camera (`[daq.options.cameras.ID]`)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    source: str = Field(description="/dev/videoN, N, a video file, an image folder or synthetic")
+    calibration: str | None = Field(None, description="calibration file (synthetic: optional)")
+    roi: str = Field("0,263,1032,250", description="region of interest X,Y,W,H")
+    spacing_mm: float = Field(1.0, gt=0, description="the dots' spacing (mm)")
+    length_mm: float = Field(100.0, gt=0, description="the wire's length (mm)")
+    track: int = Field(0, ge=0, le=1, description="the dot tracked")
+    sign: int = Field(1, description="+1 or -1: the strain's direction along the dots")
+    strain_at_reference: float = Field(0.0, description="the strain at the reference frame")
+    fps: float | None = Field(None, gt=0, description="device: requested; file: replay rate")
+    exposure: float | None = Field(None, description="device: CAP_PROP_EXPOSURE")
+    max_jump_mm: float = Field(0.5, gt=0, description="a larger move between frames is bad")
+
+
+class CameraOptions(InnerOptions):
+    """`[daq.options]` of the `camera` backend."""
+
+    cameras: dict[str, CameraSpec] = Field(description="the cameras, by actuator")
+
+
+class CameraBackend:
+    """Strain from cameras around an inner backend (see the module's docstring)."""
+
+    Options = CameraOptions
+
+    def __init__(
+        self,
+        inner: str = "sim",
+        inner_options: Mapping[str, Any] | None = None,
+        cameras: Mapping[str, Mapping[str, Any]] | None = None,
+    ) -> None:
+        opts = CameraOptions.model_validate(
+            {"inner": inner, "inner_options": dict(inner_options or {}), "cameras": cameras or {}}
+        )
+        self.inner: DaqBackend = create_backend(opts.inner, opts.inner_options)
+        self.hardware: bool = self.inner.hardware
+        self.specs = opts.cameras
+        self._captures: dict[str, CameraCapture] = {}
+        self._synthetic: dict[str, tuple[SyntheticCamera, MarkerTracker, float]] = {}
+        self._trackers: dict[str, MarkerTracker] = {}
+        self._frames = 0
+        #: Each camera's last ready-minus-capture time (s).
+        self.latency_s: dict[str, float] = {}
+
+    def _tracker(self, name: str, spec: CameraSpec) -> MarkerTracker:
+        try:
+            lens: Lens = (
+                load_calibration(Path(spec.calibration)).lens if spec.calibration else THESIS_LENS
+            )
+            if spec.calibration is None and spec.source != "synthetic":
+                raise CameraError("a calibration file is needed (calibration = ...)")
+            settings = MarkerSettings(
+                Roi.parse(spec.roi),
+                spacing_mm=spec.spacing_mm,
+                wire_length_mm=spec.length_mm,
+                track=spec.track,
+                sign=float(spec.sign),
+                max_jump_mm=spec.max_jump_mm,
+            )
+            return MarkerTracker(lens, settings)
+        except CameraError as e:
+            raise DaqError(f"camera of {name}: {e}") from None
+
+    def open(self, actuators: Sequence[str], sensors: Sequence[str] = ()) -> None:
+        """Opens the inner backend, then each camera (a `DaqError` naming the one that fails)."""
+        unknown = sorted(set(self.specs) - set(actuators))
+        if unknown:
+            raise DaqError(f"cameras for actuators not configured: {', '.join(unknown)}")
+        self.inner.open(actuators, sensors)
+        for name, spec in self.specs.items():
+            tracker = self._tracker(name, spec)
+            if spec.source == "synthetic":
+                roi = tracker.settings.roi
+                camera = SyntheticCamera(Marker(spacing_mm=spec.spacing_mm), roi=roi)
+                self._synthetic[name] = (camera, tracker, math.nan)
+                continue
+            if not self.hardware:
+                raise DaqError(
+                    f"camera of {name}: source {spec.source} runs on the wall clock, the inner "
+                    f"backend {type(self.inner).__name__} on simulated time (use a hardware "
+                    "backend, the sim with realtime = true, or source = synthetic)"
+                )
+            capture = CameraCapture(
+                CaptureSettings(spec.source, fps=spec.fps, exposure=spec.exposure), tracker
+            )
+            try:
+                capture.start()
+            except CameraError as e:
+                self.close()
+                raise DaqError(f"camera of {name}: {e}") from None
+            self._captures[name] = capture
+
+    def read(self) -> Sample:
+        """The inner sample with the cameras' strains (and their frames' times)."""
+        sample = self.inner.read()
+        actuators = dict(sample.actuators)
+        now = time.monotonic()
+        for name, capture in self._captures.items():
+            reading = actuators.get(name)
+            if reading is None:
+                continue
+            frame = capture.latest()
+            spec = self.specs[name]
+            if frame is None:
+                actuators[name] = replace(reading, strain=math.nan, t=-math.inf)
+                continue
+            self.latency_s[name] = frame.latency_s
+            strain = frame.strain + spec.strain_at_reference
+            actuators[name] = replace(reading, strain=strain, t=reading.t - (now - frame.t_capture))
+        for name, (camera, tracker, first) in self._synthetic.items():
+            reading = actuators.get(name)
+            if reading is None or not math.isfinite(reading.strain_true):
+                continue
+            spec = self.specs[name]
+            if math.isnan(first):
+                first = reading.strain_true
+                self._synthetic[name] = (camera, tracker, first)
+            t0 = time.perf_counter()
+            self._frames += 1
+            position = (reading.strain_true - first) * spec.length_mm
+            m = tracker.measure(camera.frame(position, seed=self._frames))
+            self.latency_s[name] = time.perf_counter() - t0
+            actuators[name] = replace(reading, strain=m.strain + first)
+        return replace(sample, actuators=actuators)
+
+    def command(self, currents: Mapping[str, float]) -> None:
+        """To the inner backend."""
+        self.inner.command(currents)
+
+    def advance(self, dt: float) -> None:
+        """To the inner backend."""
+        self.inner.advance(dt)
+
+    def close(self) -> None:
+        """Stops the cameras and closes the inner backend; safe to call twice."""
+        for capture in self._captures.values():
+            capture.stop()
+        self._captures.clear()
+        self.inner.close()
