@@ -132,7 +132,10 @@ def test_plugin_from_a_file_on_sys_path(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     ("name", "message"),
     [
-        ("nope", "unknown backend 'nope': use one of sim, can, replay, fault, camera or 'module:Class'"),
+        (
+            "nope",
+            "unknown backend 'nope': use one of sim, can, replay, fault, camera or 'module:Class'",
+        ),
         (
             "no_such_module_xyz:Cls",
             "cannot import module 'no_such_module_xyz': ModuleNotFoundError",
