@@ -129,6 +129,9 @@ def test_validate_synthetic_and_recorded(bench: Path) -> None:
     )
     assert r.returncode == 0, r.stderr
     assert "marker printed 1.010 mm apart (1 mm assumed), tilted 1 / 1 deg" in r.stdout
+    # The rendered sensor noise through the centroids: far below the systematic error.
+    line = next(x for x in r.stdout.splitlines() if x.startswith("frame-to-frame noise"))
+    assert 1e-6 < float(line.split(": ")[1].split()[0]) < 1e-3
     f = json.loads(js.read_text())
     # The 1 % print error over 4 mm is most of it; the tilt's perspective is the residual.
     assert 0.005 < f["rms_mm"] < 0.03 and f["residual_rms_mm"] < 0.003

@@ -166,6 +166,7 @@ def synthetic_stage(
             bad.append((k, sample.reason))
         if progress is not None:
             progress(k + 1, len(positions))
+    noise = frame_noise_mm(camera, tracker, float(positions[-1]), 30)
     t = stage.lens
     c = cal.lens
     notes = [
@@ -176,8 +177,25 @@ def synthetic_stage(
         f"marker printed {1 + stage.spacing_error:.3f} mm apart (1 mm assumed), tilted "
         f"{stage.tilt_deg[0]:g} / {stage.tilt_deg[1]:g} deg; stage 0-{stage.travel_mm:g} mm, "
         f"{stage.cycles} cycle(s)",
+        f"frame-to-frame noise at the stage's rest: {noise:.2e} mm RMS over 30 frames "
+        f"({noise / 100.0:.1e} strain on a 100 mm wire)",
     ]
     return StageResult(positions, measured, bad, cal, notes)
+
+
+def frame_noise_mm(
+    camera: SyntheticCamera, tracker: MarkerTracker, position_mm: float, frames: int
+) -> float:
+    """The displacement's frame-to-frame noise (mm RMS) at a fixed stage position: `frames`
+    frames with fresh sensor noise each, measured against the tracker's reference."""
+    values = []
+    for k in range(frames):
+        sample = tracker.measure(camera.frame(position_mm, seed=50_000 + k))
+        if sample.ok:
+            values.append(sample.displacement_mm)
+    if len(values) < 2:
+        raise CameraError(f"only {len(values)} good frame(s) at {position_mm} mm: no noise figure")
+    return float(np.std(values, ddof=1))
 
 
 def logged_stage(
