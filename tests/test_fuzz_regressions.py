@@ -5,6 +5,7 @@ instead."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 from pathlib import Path
@@ -171,3 +172,48 @@ def test_import_of_a_csv_that_is_not_utf8_is_an_import_error(tmp_path):
     (tmp_path / "rec.csv").write_bytes(b"t_s,duty\n0,0\n0.001,\xed\n")
     with pytest.raises(ImportDataError, match=r"rec\.csv: not utf-8 text \(byte \d+"):
         import_mapping(_bench_mapping(tmp_path, "rec.csv"), tmp_path / "out")
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"normals_spread_deg": 10**400}, "normals_spread_deg = 1000"),
+        ({"rms_px": 10**400}, "rms_px = 1000"),
+        ({"views": 3}, "views = 3, a list of {name, rms_px} expected"),
+        ({"views": [{"name": "a", "rms_px": {}}]}, "views: rms_px = {}, a finite number"),
+        ({"camera_matrix": {"fx": 1}}, "camera_matrix = {'fx': 1}, a 3 x 3 matrix"),
+        ({"camera_matrix": [[10**400, 0, 1], [0, 1, 1], [0, 0, 1]]}, "camera_matrix = [[1000"),
+        ({"image_size": [True, 776]}, "image_size = [True, 776]"),
+    ],
+)
+def test_a_calibration_file_with_odd_numbers_is_a_camera_error(tmp_path, change, message):
+    """fuzz `camera`: a huge integer, a dict where a number goes and a list of views that is
+    not one escaped `load_calibration` as OverflowError / TypeError."""
+    from smactl.camera import CameraError
+    from smactl.camera.calibration import Calibration, load_calibration
+    from smactl.camera.lens import THESIS_LENS
+
+    path = tmp_path / "cal.json"
+    Calibration(THESIS_LENS, 0.03, []).save(path)
+    doc = {**json.loads(path.read_text()), **change}
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CameraError, match=f"^{re.escape(str(path))}: .*{re.escape(message)}"):
+        load_calibration(path)
+    path.write_text('{"a":' * 5000)
+    with pytest.raises(CameraError, match="not JSON"):
+        load_calibration(path)
+
+
+def test_a_lens_whose_undistortion_is_not_finite_gives_a_bad_sample():
+    """fuzz `camera`: a calibration whose undistortion gave NaN (numbers past 1e6, refused by
+    the loader now) or both dots on one point (fx = fy = 1 px) measured the frame as a good
+    sample with a NaN displacement."""
+    from dataclasses import replace
+
+    from smactl.camera.lens import THESIS_LENS, THESIS_ROI
+    from smactl.camera.marker import MarkerSettings, MarkerTracker
+    from smactl.camera.synthetic import SyntheticCamera
+
+    lens = replace(THESIS_LENS, fx=1.0, fy=1.0, k1=1e6)
+    s = MarkerTracker(lens, MarkerSettings(THESIS_ROI)).measure(SyntheticCamera().frame(0.5))
+    assert not s.ok and s.reason.startswith("the dots' undistorted points are 4.")

@@ -8,7 +8,8 @@
 - `model`: the model file loader and the core's model JSON;
 - `trajectory`: the `traj file` reader, on arbitrary bytes and CSV-ish text;
 - `dbc`: CAN frame decoding (CRC, DBC) and the can backend on a virtual bus;
-- `importing`: `smactl import`, a mapping file and the CSV it names.
+- `importing`: `smactl import`, a mapping file and the CSV it names;
+- `camera`: a camera calibration file, and a marker tracker on it measuring a frame.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ if str(TESTS) not in sys.path:
 from smactl_fuzz.harness import Target  # noqa: E402  (after the path is set)
 
 #: Every target, in the order `run.py --target all` runs them.
-NAMES = ("protocol", "config", "model", "trajectory", "dbc", "importing", "daemon")
+NAMES = ("protocol", "config", "model", "trajectory", "dbc", "importing", "camera", "daemon")
 
 
 def target(name: str) -> Target:

@@ -231,10 +231,20 @@ def calibrate(
     return Calibration(lens, float(rms), errors, rejected, scored, board, date, spread)
 
 
-def _number(data: dict[str, Any], key: str, where: str) -> float:
-    value = data.get(key)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise CameraError(f"{where}: {key} = {value!r}, a finite number expected")
+#: The largest magnitude a calibration file's number may have (pixels, coefficients).
+LIMIT = 1e6
+
+
+def _number(data: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
+    """`data[key]` as a finite float within +-`LIMIT` (`default` when absent and given)."""
+    value: Any = data.get(key)
+    if value is None and default is not None and key not in data:
+        return default
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not number or not abs(value) <= LIMIT:  # not: NaN too; a huge int compares fine
+        raise CameraError(
+            f"{where}: {key} = {value!r:.40}, a finite number within +-{LIMIT:g} expected"
+        )
     return float(value)
 
 
@@ -244,7 +254,7 @@ def load_calibration(path: Path) -> Calibration:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as e:
         raise CameraError(f"{path}: cannot read: {e.strerror or e}") from None
-    except ValueError as e:
+    except (ValueError, RecursionError) as e:
         raise CameraError(f"{path}: not JSON ({e})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
@@ -256,17 +266,24 @@ def load_calibration(path: Path) -> Calibration:
     if not (
         isinstance(size, list)
         and len(size) == 2
-        and all(isinstance(v, int) and v > 0 for v in size)
+        and all(isinstance(v, int) and not isinstance(v, bool) and 0 < v <= 100_000 for v in size)
     ):
         raise CameraError(f"{where}: image_size = {size!r}, [WIDTH, HEIGHT] in pixels expected")
     m = data.get("camera_matrix")
     try:
         k = np.array(m, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         k = np.zeros(0)
-    if k.shape != (3, 3) or not np.isfinite(k).all() or k[0, 0] <= 0 or k[1, 1] <= 0:
+    if (
+        k.shape != (3, 3)
+        or not (np.abs(k) <= LIMIT).all()
+        or k[0, 0] < 1.0
+        or k[1, 1] < 1.0
+        or k[2, 2] != 1.0
+    ):
         raise CameraError(
-            f"{where}: camera_matrix = {m!r}, a 3 x 3 matrix with fx, fy > 0 expected"
+            f"{where}: camera_matrix = {m!r:.80}, a 3 x 3 matrix with fx, fy >= 1 px, "
+            f"entries within +-{LIMIT:g} and 1 at the corner expected"
         )
     dist = data.get("distortion")
     if not isinstance(dist, dict):
@@ -275,14 +292,13 @@ def load_calibration(path: Path) -> Calibration:
         )
     coeffs = [_number(dist, n, f"{where}: distortion") for n in DISTORTION_ORDER]
     lens = Lens.from_arrays(k, np.array(coeffs), (size[0], size[1]))
-    views = [
-        ViewError(str(v.get("name")), float(v.get("rms_px", math.nan)))
-        for v in data.get("views", [])
-    ]
+    views = data.get("views", [])
+    if not isinstance(views, list) or not all(isinstance(v, dict) for v in views):
+        raise CameraError(f"{where}: views = {views!r:.60}, a list of {{name, rms_px}} expected")
     return Calibration(
         lens,
         _number(data, "rms_px", where),
-        views,
+        [ViewError(str(v.get("name")), _number(v, "rms_px", f"{where}: views")) for v in views],
         date=str(data.get("date", "")),
-        spread_deg=float(data.get("normals_spread_deg", math.nan)),
+        spread_deg=_number(data, "normals_spread_deg", where, math.nan),
     )

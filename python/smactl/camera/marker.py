@@ -189,6 +189,12 @@ class MarkerTracker:
         und = cv.undistortPoints(raw.reshape(-1, 1, 2), self._k, self._d, None, None, self._k)
         dots = np.asarray(und, dtype=np.float64).reshape(2, 2)
         spacing = float(np.linalg.norm(dots[1] - dots[0]))
+        if not (np.isfinite(dots).all() and spacing >= 1.0):
+            return Sample(
+                False,
+                f"the dots' undistorted points are {spacing:.3g} px apart (not finite or under "
+                "1 px: the calibration?)",
+            )
         sample = Sample(True, "", raw_px=raw, dots_px=dots, spacing_px=spacing, edge_px=edge)
         if not edge <= s.max_edge_px:
             sample.ok = False
