@@ -30,8 +30,10 @@ clock: the inner backend must be hardware (or the sim with `realtime = true`).
 
 `synthetic` renders the marker (`smactl.camera.synthetic`: the thesis's sensor, region and lens)
 at the inner wire's `strain_true` x length on every read and measures it, on the backend's own
-time (for simulated wires: the whole closed loop on camera strain); its reference is the first
-read's `strain_true`, and `strain_at_reference` is not used.
+time (for simulated wires: the whole closed loop on camera strain): the slide is at the wire's
+length change (`strain_true` x length), dot 0 at the field's left at zero strain, so a 100 mm
+wire's strains from 0 to 0.045 are in the field; the reference is the first read's
+`strain_true`, and `strain_at_reference` is not used.
 
 Not yet: the latency in the log and the controller's prediction advanced by it; frames logged
 as `foxglove.CompressedImage`.
@@ -93,11 +95,15 @@ class CameraBackend:
         inner: str = "sim",
         inner_options: Mapping[str, Any] | None = None,
         cameras: Mapping[str, Mapping[str, Any]] | None = None,
+        *,
+        backend: DaqBackend | None = None,
     ) -> None:
+        """`backend`: an inner backend already built (from code; `inner` and `inner_options`
+        are then not used)."""
         opts = CameraOptions.model_validate(
             {"inner": inner, "inner_options": dict(inner_options or {}), "cameras": cameras or {}}
         )
-        self.inner: DaqBackend = create_backend(opts.inner, opts.inner_options)
+        self.inner: DaqBackend = backend or create_backend(opts.inner, opts.inner_options)
         self.hardware: bool = self.inner.hardware
         self.specs = opts.cameras
         self._captures: dict[str, CameraCapture] = {}
@@ -182,7 +188,9 @@ class CameraBackend:
                 self._synthetic[name] = (camera, tracker, first)
             t0 = time.perf_counter()
             self._frames += 1
-            position = (reading.strain_true - first) * spec.length_mm
+            # The slide at the wire's length change: dot 0 at its place in the field at zero
+            # strain, so the 100 mm wire's 0 to 0.045 stays in the 6.9 mm field.
+            position = reading.strain_true * spec.length_mm
             m = tracker.measure(camera.frame(position, seed=self._frames))
             self.latency_s[name] = time.perf_counter() - t0
             actuators[name] = replace(reading, strain=m.strain + first)
