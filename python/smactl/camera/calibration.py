@@ -121,12 +121,12 @@ class Calibration:
                 "inner_corners": [self.board.columns, self.board.rows],
                 "square_mm": self.board.square_mm,
             },
-            "normals_spread_deg": self.spread_deg,
+            "normals_spread_deg": self.spread_deg if math.isfinite(self.spread_deg) else None,
         }
 
     def save(self, path: Path) -> None:
         """Writes the calibration file (JSON)."""
-        path.write_text(json.dumps(self.to_json(), indent=1) + "\n", encoding="utf-8")
+        path.write_text(json.dumps(self.to_json(), indent=1, allow_nan=False) + "\n", "utf-8")
 
     def summary(self) -> str:
         """Per view and overall reprojection errors, the intrinsics and distortion."""
@@ -238,7 +238,7 @@ LIMIT = 1e6
 def _number(data: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
     """`data[key]` as a finite float within +-`LIMIT` (`default` when absent and given)."""
     value: Any = data.get(key)
-    if value is None and default is not None and key not in data:
+    if value is None and default is not None:
         return default
     number = isinstance(value, int | float) and not isinstance(value, bool)
     if not number or not abs(value) <= LIMIT:  # not: NaN too; a huge int compares fine
