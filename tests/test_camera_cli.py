@@ -182,11 +182,16 @@ def test_errors_are_one_line(bench: Path, tmp_path: Path) -> None:
         and "too few views" in r.stderr
         and "frame-0000.png: board 6x4 not found" in r.stderr
     )
-    # Without OpenCV: the extra named.
-    code = (
-        "import sys; sys.modules['cv2'] = None; from smactl.cli import main; "
-        f"sys.exit(main(['camera', 'check', {str(junk)!r}, '--calibration', 'x', '--out', 'y']))"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    # Without OpenCV (its import made to fail, here): the extra named.
+    from smactl.camera import opencv
+
+    saved = sys.modules.get("cv2")
+    opencv.cv2.cache_clear()
+    sys.modules["cv2"] = None  # type: ignore[assignment]
+    try:
+        r = smactl("camera", "check", str(junk), "--calibration", "x", "--out", "y")
+    finally:
+        sys.modules["cv2"] = saved  # type: ignore[assignment]
+        opencv.cv2.cache_clear()
     assert r.returncode == 2
     assert "install the extra with `pip install 'smactl[camera]'`" in r.stderr
