@@ -32,8 +32,8 @@ def frames() -> list[np.ndarray]:
     return [camera.frame(float(x), seed=k) for k, x in enumerate(POSITIONS)]
 
 
-def _run(source: Path, fps: float | None = None) -> tuple[CameraCapture, list]:
-    cap = CameraCapture(CaptureSettings(str(source), fps=fps), _tracker())
+def _run(source: Path, fps: float | None = None, **more) -> tuple[CameraCapture, list]:
+    cap = CameraCapture(CaptureSettings(str(source), fps=fps, **more), _tracker())
     cap.start()
     deadline = time.monotonic() + 5.0
     while cap.fault is None and time.monotonic() < deadline:
@@ -42,13 +42,17 @@ def _run(source: Path, fps: float | None = None) -> tuple[CameraCapture, list]:
     return cap, cap.drain()
 
 
-def test_a_video_file_is_replayed_in_real_time_and_measured(frames, tmp_path: Path) -> None:
-    path = tmp_path / "run.avi"
+def _video(frames: list[np.ndarray], path: Path) -> Path:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 12.0, (1032, 250), False)
     assert writer.isOpened()
     for f in frames:
         writer.write(f)
     writer.release()
+    return path
+
+
+def test_a_video_file_is_replayed_in_real_time_and_measured(frames, tmp_path: Path) -> None:
+    path = _video(frames, tmp_path / "run.avi")
     t0 = time.monotonic()
     cap, samples = _run(path)
     assert cap.fault == f"camera source {path}: ended after 24 frames"
@@ -62,6 +66,21 @@ def test_a_video_file_is_replayed_in_real_time_and_measured(frames, tmp_path: Pa
     got = np.array([s.displacement_mm for s in samples])
     assert np.abs(got - POSITIONS).max() < 2e-3  # MJPG's artefacts included
     assert got / 100.0 == pytest.approx([s.strain for s in samples])
+
+
+def test_the_device_loop_on_a_file_read_live(frames, tmp_path: Path) -> None:
+    # The device's code path (`live`): frames as fast as they decode, the file's timestamps
+    # as the driver's; the end of the file is a device gone silent for `timeout_s`.
+    path = _video(frames, tmp_path / "live.avi")
+    t0 = time.monotonic()
+    cap, samples = _run(path, live=True, timeout_s=0.2)
+    assert cap.fault == f"camera source {path}: disconnected"
+    assert [s.index for s in samples] == list(range(24)) and cap.dropped == 0
+    times = [s.t_capture for s in samples]
+    assert t0 <= times[0] and times == sorted(times)
+    assert all(s.t_capture <= s.t_ready for s in samples)
+    got = np.array([s.displacement_mm for s in samples])
+    assert np.abs(got - POSITIONS).max() < 2e-3
 
 
 def test_a_folder_too_fast_to_keep_up_with_drops_frames(frames, tmp_path: Path) -> None:

@@ -51,13 +51,15 @@ class CaptureSettings:
     device's requested frame rate, a file's or folder's replay rate (default: the file's own,
     a folder's 30); `exposure`: a device's exposure (`CAP_PROP_EXPOSURE`, the driver's unit;
     None: left as it is); `timeout_s`: a device that delivers nothing this long has stopped;
-    `keep`: the samples kept for `drain`."""
+    `keep`: the samples kept for `drain`; `live`: read a file as a device is read (as fast as it
+    delivers, its own timestamps taken as the driver's stamps: the device's code on a file)."""
 
     source: str
     fps: float | None = None
     exposure: float | None = None
     timeout_s: float = 1.0
     keep: int = 1024
+    live: bool = False
 
     def kind(self) -> str:
         """`device`, `folder` or `file`."""
@@ -228,7 +230,8 @@ class CameraCapture:
 
     def _run(self, source: Any) -> None:
         try:
-            if isinstance(source, _Folder) or self.settings.kind() == "file":
+            replay = isinstance(source, _Folder) or self.settings.kind() == "file"
+            if replay and not (self.settings.live and not isinstance(source, _Folder)):
                 self._replay(source)
             else:
                 self._device(source)
@@ -282,15 +285,18 @@ class CameraCapture:
         last_stamp: float | None = None
         fps = self.settings.fps or float(cap.get(cv.CAP_PROP_FPS)) or 30.0
         k = 0
+        last_good = self.clock()
         while not self._stop.is_set():
-            t0 = self.clock()
             ok, frame = cap.read()
             arrival = self.clock()
             if not ok:
-                if arrival - t0 >= self.settings.timeout_s or not cap.isOpened():
+                # No frame: a device that stays silent `timeout_s` (or closed) has stopped.
+                if arrival - last_good >= self.settings.timeout_s or not cap.isOpened():
                     self._set_fault(f"camera source {self.settings.source}: disconnected")
                     return
+                self._stop.wait(0.001)
                 continue
+            last_good = arrival
             stamp = float(cap.get(cv.CAP_PROP_POS_MSEC)) / 1000.0
             t_capture = self._clock_map.map(stamp, arrival)
             if last_stamp is not None and math.isfinite(stamp):
