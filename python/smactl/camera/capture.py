@@ -1,5 +1,4 @@
-"""Frames captured on their own thread and measured there (issue 20 must 3, the part below the
-daemon): a V4L2 device (`/dev/video0`, or its index), a video file or a folder of images, read
+"""Frames captured on their own thread and measured there: a V4L2 device (`/dev/video0`, or its index), a video file or a folder of images, read
 with `cv2.VideoCapture` (a folder: its images in name order), each frame measured by a
 `MarkerTracker` as it arrives; the consumer takes the latest sample (`latest`) or all since it
 last asked (`drain`).
@@ -16,8 +15,7 @@ its `latency_s` is ready minus capture.
 Faults: frames missed (a device's stamps further apart than 1.5 frame periods, or a replay that
 fell behind and skipped frames) are counted in `dropped`; a source that stops (the end of a
 file, a device that no longer delivers) sets `fault` with the reason. The daemon's strain source
-on top of this (config, combining with a DAQ, the latency in the log and the controller) is not
-built yet.
+on top of this is the `camera` backend (`smactl.daq.camera`).
 """
 
 from __future__ import annotations
