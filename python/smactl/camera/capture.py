@@ -1,5 +1,6 @@
-"""Frames captured on their own thread and measured there: a V4L2 device (`/dev/video0`, or its index), a video file or a folder of images, read
-with `cv2.VideoCapture` (a folder: its images in name order), each frame measured by a
+"""Frames captured on their own thread and measured there: a V4L2 device (`/dev/video0`, or
+its index), a video file or a folder of images, read with `cv2.VideoCapture` (a folder: its
+images in name order), each frame measured by a
 `MarkerTracker` as it arrives; the consumer takes the latest sample (`latest`) or all since it
 last asked (`drain`).
 
