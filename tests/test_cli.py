@@ -21,6 +21,7 @@ COMMANDS = [
     "sensor",
     "sim",
     "demo",
+    "camera",
 ]
 
 
