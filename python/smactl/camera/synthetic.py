@@ -99,10 +99,16 @@ def _rays(lens: Lens, roi: Roi) -> tuple[Array, Array]:
 
 
 @functools.lru_cache(maxsize=4)
-def _plane_coords(lens: Lens, roi: Roi, pose: Pose) -> tuple[Array, Array, Array]:
+def _plane_coords(
+    lens: Lens, roi: Roi, pose: Pose, window: tuple[int, int, int, int] | None = None
+) -> tuple[Array, Array, Array]:
     """Each pixel's ray met with the plane: its plane coordinates (a, b) and the side of the
-    pixel's footprint there (mm)."""
+    pixel's footprint there (mm); `window` (rows y0:y1, columns x0:x1 of the region): only
+    those pixels."""
     x, y = _rays(lens, roi)
+    if window is not None:
+        y0, y1, x0, x1 = window
+        x, y = x[y0:y1, x0:x1], y[y0:y1, x0:x1]
     r = pose.matrix()
     t = np.array(pose.origin)
     n = r[:, 2]
@@ -171,10 +177,19 @@ def render_board(
     seed: int = 0,
     background: float = 0.35,
 ) -> NDArray[np.uint8]:
-    """A full frame of `board` at `pose` (its first inner corner at the pose's origin)."""
+    """A full frame of `board` at `pose` (its first inner corner at the pose's origin). Only
+    the pixels around the board's outline are traced; the rest is background."""
     full = Roi(0, 0, lens.width, lens.height)
-    a, b, side = _plane_coords(lens, full, pose)
     sq = board.square_mm
+    uv = _project(_outline(board), pose, lens)
+    pad = 4 + 4 * effects.blur_px
+    x0, y0 = (max(int(v - pad), 0) for v in uv.min(axis=0))
+    x1 = min(int(uv[:, 0].max() + pad) + 1, lens.width)
+    y1 = min(int(uv[:, 1].max() + pad) + 1, lens.height)
+    refl = np.full((lens.height, lens.width), background)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return _expose(refl, effects, np.random.default_rng(seed))
+    a, b, side = _plane_coords(lens, full, pose, (y0, y1, x0, x1))
     a_lo, a_hi, b_lo, b_hi = -sq, board.columns * sq, -sq, board.rows * sq
     # Even cells black, box-filtered exactly (the filter is separable in a and b):
     # ink = box(inside_a inside_b (1 + wave_a wave_b) / 2).
@@ -184,8 +199,23 @@ def render_board(
     )
     paper = _box(a, a_lo - sq, a_hi + sq, side, None) * _box(b, b_lo - sq, b_hi + sq, side, None)
     pattern = WHITE + (BLACK - WHITE) * ink
-    refl = background + (pattern - background) * paper
+    refl[y0:y1, x0:x1] = background + (pattern - background) * paper
     return _expose(refl, effects, np.random.default_rng(seed))
+
+
+def _outline(board: Board) -> Array:
+    """The board's paper corners (mm, z = 0)."""
+    sq = board.square_mm
+    lo, hx, hy = -2 * sq, (board.columns + 1) * sq, (board.rows + 1) * sq
+    return np.array([[lo, lo, 0.0], [hx, lo, 0.0], [hx, hy, 0.0], [lo, hy, 0.0]])
+
+
+def _project(points: Array, pose: Pose, lens: Lens) -> Array:
+    """Plane points (mm) to distorted pixels, n x 2."""
+    cv = cv2()
+    rvec, _ = cv.Rodrigues(pose.matrix())
+    img, _ = cv.projectPoints(points, rvec, np.array(pose.origin), lens.matrix(), lens.distortion())
+    return np.asarray(img, dtype=np.float64).reshape(-1, 2)
 
 
 def board_views(
@@ -194,16 +224,8 @@ def board_views(
     """`count` non-parallel poses of `board` spread over the frame (tilts of 15-40 degrees
     about varied axes, the whole board with its margin inside the frame), from `seed`."""
     rng = np.random.default_rng(seed)
-    cv = cv2()
     sq = board.square_mm
-    outline = np.array(
-        [
-            [-2 * sq, -2 * sq, 0],
-            [(board.columns + 1) * sq, -2 * sq, 0],
-            [(board.columns + 1) * sq, (board.rows + 1) * sq, 0],
-            [-2 * sq, (board.rows + 1) * sq, 0],
-        ]
-    )
+    outline = _outline(board)
     centre = np.array([(board.columns - 1) * sq / 2, (board.rows - 1) * sq / 2, 0.0])
     poses: list[Pose] = []
     for _ in range(count * 200):
@@ -221,18 +243,14 @@ def board_views(
             tilt * math.cos(axis),
             rng.uniform(-25.0, 25.0),
         )
-        r = trial.matrix()
-        origin = ray * z - r @ centre
-        rvec, _ = cv.Rodrigues(r)
-        img, _ = cv.projectPoints(outline, rvec, origin, lens.matrix(), lens.distortion())
-        uv = img.reshape(-1, 2)
+        origin = ray * z - trial.matrix() @ centre
+        pose = Pose(trial.rotation, (float(origin[0]), float(origin[1]), float(origin[2])))
+        uv = _project(outline, pose, lens)
         inside = (uv >= margin_px).all() and (
             uv < (lens.width - margin_px, lens.height - margin_px)
         ).all()
         if inside:
-            poses.append(
-                Pose(trial.rotation, (float(origin[0]), float(origin[1]), float(origin[2])))
-            )
+            poses.append(pose)
     return poses
 
 
