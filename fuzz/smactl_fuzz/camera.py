@@ -30,7 +30,7 @@ from smactl.camera.calibration import Calibration, load_calibration
 from smactl.camera.lens import THESIS_LENS, THESIS_ROI
 from smactl.camera.marker import MarkerSettings, MarkerTracker
 from smactl.camera.synthetic import SyntheticCamera
-from smactl_fuzz.harness import Target, canary_free, expect
+from smactl_fuzz.harness import Target, expect, load_file
 from smactl_fuzz.mutate import batches, damage, dumps, mutate_doc
 
 CANARY = "hunter2canary"
@@ -73,14 +73,8 @@ def make_check(s: Setup) -> Any:
     path = s.folder / "cal.json"
 
     def check(data: bytes) -> str:
-        path.write_bytes(data)
-        try:
-            cal = load_calibration(path)
-        except CameraError as err:
-            try:
-                json.loads(data)
-            except (ValueError, RecursionError):  # not JSON: nothing of it may come back
-                canary_free(str(err).replace(str(path), "PATH"), (CANARY,), "refusal")
+        cal = load_file(path, data, load_calibration, CameraError, CANARY)
+        if cal is None:
             return "refused"
         try:
             tracker = MarkerTracker(cal.lens, MarkerSettings(THESIS_ROI))

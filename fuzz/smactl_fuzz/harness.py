@@ -18,6 +18,7 @@ figures the README quotes.
 from __future__ import annotations
 
 import faulthandler
+import json
 import os
 import sys
 import threading
@@ -27,13 +28,16 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
 
 from smactl_fuzz.mutate import BATCH
+
+T = TypeVar("T")
 
 
 class PropertyError(AssertionError):
@@ -223,3 +227,20 @@ def canary_free(text: str, canaries: Iterator[str] | tuple[str, ...], what: str)
     """`PropertyError` if any canary string appears in `text` (a refusal that leaks a file)."""
     for c in canaries:
         expect(c not in text, f"{what} leaks {c!r}: {text[:300]!r}")
+
+
+def load_file(
+    path: Path, data: bytes, load: Callable[[Path], T], error: type[Exception], canary: str
+) -> T | None:
+    """`data` written to `path` and loaded by `load`: what it loaded, or None where it was
+    refused with `error`; a refusal of bytes that are not JSON must not quote them (the
+    `canary` they carry)."""
+    path.write_bytes(data)
+    try:
+        return load(path)
+    except error as err:
+        try:
+            json.loads(data)
+        except (ValueError, RecursionError):  # not JSON: nothing of it may come back
+            canary_free(str(err).replace(str(path), "PATH"), (canary,), "refusal")
+        return None

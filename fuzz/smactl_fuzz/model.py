@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from daemon_helpers import write_model
 from smactl import _core
 from smactl.model.files import ModelError, identified_range, load_model
-from smactl_fuzz.harness import Target, canary_free, expect
+from smactl_fuzz.harness import Target, expect, load_file
 from smactl_fuzz.mutate import batches, damage, dumps, mutate_doc
 
 CANARY = "hunter2canary"
@@ -104,14 +104,8 @@ def make_check(s: Setup) -> Any:
     path = s.folder / "model.json"
 
     def check(data: bytes) -> str:
-        path.write_bytes(data)
-        try:
-            model = load_model(path)
-        except ModelError as err:
-            try:
-                json.loads(data)
-            except (ValueError, RecursionError):  # not JSON: nothing of it may come back
-                canary_free(str(err).replace(str(path), "PATH"), (CANARY,), "refusal")
+        model = load_file(path, data, load_model, ModelError, CANARY)
+        if model is None:
             return "refused"
         identified_range(model)
         return _drive(model.to_json())
