@@ -31,7 +31,7 @@ from smactl.camera.lens import THESIS_LENS, THESIS_ROI
 from smactl.camera.marker import MarkerSettings, MarkerTracker
 from smactl.camera.synthetic import SyntheticCamera
 from smactl_fuzz.harness import Target, expect, load_file
-from smactl_fuzz.mutate import batches, damage, dumps, mutate_doc
+from smactl_fuzz.mutate import batches, dumps, json_variant
 
 CANARY = "hunter2canary"
 
@@ -57,15 +57,7 @@ def setup() -> Iterator[Setup]:
 
 
 def _variant(data: bytes, rng: random.Random) -> bytes:
-    try:
-        doc = json.loads(data)
-    except (ValueError, RecursionError):
-        return damage(data, rng)
-    roll = rng.random()
-    if roll < 0.1:
-        return CANARY.encode() + damage(data, rng)
-    out = dumps(mutate_doc(doc, rng)).encode()
-    return damage(out, rng) if roll < 0.3 else out
+    return json_variant(data, rng, CANARY)
 
 
 def make_check(s: Setup) -> Any:

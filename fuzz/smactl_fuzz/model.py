@@ -30,7 +30,7 @@ from daemon_helpers import write_model
 from smactl import _core
 from smactl.model.files import ModelError, identified_range, load_model
 from smactl_fuzz.harness import Target, expect, load_file
-from smactl_fuzz.mutate import batches, damage, dumps, mutate_doc
+from smactl_fuzz.mutate import batches, dumps, json_variant
 
 CANARY = "hunter2canary"
 U_MAX_A = 0.5  # the default controller settings' limit
@@ -75,15 +75,7 @@ def _scaled(doc: dict[str, Any]) -> st.SearchStrategy[dict[str, Any]]:
 
 
 def _variant(data: bytes, rng: random.Random) -> bytes:
-    try:
-        doc = json.loads(data)
-    except (ValueError, RecursionError):
-        return damage(data, rng)
-    roll = rng.random()
-    if roll < 0.1:
-        return CANARY.encode() + damage(data, rng)
-    out = dumps(mutate_doc(doc, rng)).encode()
-    return damage(out, rng) if roll < 0.3 else out
+    return json_variant(data, rng, CANARY)
 
 
 def _drive(text: str) -> str:

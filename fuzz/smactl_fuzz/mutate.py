@@ -210,3 +210,18 @@ def batches(
 def finite(x: Any) -> bool:
     """Whether `x` is a finite number (bools excluded)."""
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def json_variant(data: bytes, rng: random.Random, canary: str) -> bytes:
+    """A variant of a JSON file's bytes: damaged bytes where they are not JSON; else, a tenth
+    of the time the `canary` prepended to damaged bytes (a refusal must not quote it), the
+    document mutated, and damaged as well a fifth of the time."""
+    try:
+        doc = json.loads(data)
+    except (ValueError, RecursionError):
+        return damage(data, rng)
+    roll = rng.random()
+    if roll < 0.1:
+        return canary.encode() + damage(data, rng)
+    out = dumps(mutate_doc(doc, rng)).encode()
+    return damage(out, rng) if roll < 0.3 else out
