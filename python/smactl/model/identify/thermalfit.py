@@ -143,10 +143,13 @@ def estimate_stall(model: _core.Model, u_max: float, ts: float = 0.03) -> str | 
         free = th.step(free, u_max, th.resistance_ohm, ts)
     nan = np.full(n, math.nan)
     patch = {"ts": ts, "u_min_a": 0.0, "u_max_a": u_max}
-    settings = _core.controller_settings("default", json.dumps(patch))
-    out = _core.predict_record(
-        model.to_json(), nan, nan, np.zeros(n, dtype=bool), np.full(n, u_max), 1, settings
-    )
+    try:  # a model or limits the core refuses are refused where they are loaded, not here
+        settings = _core.controller_settings("default", json.dumps(patch))
+        out = _core.predict_record(
+            model.to_json(), nan, nan, np.zeros(n, dtype=bool), np.full(n, u_max), 1, settings
+        )
+    except (ValueError, _core.SmactlError):
+        return None
     est = float(np.asarray(out["temperature_c"], dtype=float)[-1])
     rise, free_rise = est - th.ambient_c, free - th.ambient_c
     if not (math.isfinite(rise) and math.isfinite(free_rise)) or free_rise <= 0:
