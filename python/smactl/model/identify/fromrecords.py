@@ -232,7 +232,9 @@ def _tables(
 
 def _fit_curves(
     fam: dict[str, list[Branch]], s: RecordsFitSettings, starts: int, workers: int
-) -> tuple[dict[str, list[dict[str, Any]]], dict[str, tuple[float, float]]]:
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, tuple[float, float]], float]:
+    """The networks of every pooled branch, the residual the monotone shape leaves per curve,
+    and the wire's direction."""
     train = {**_core.train_default_settings(), "starts": starts}
     direction = wire_direction([b for v in fam.values() for b in v])
     curves = [(k, _curve(b, i)) for k in ("foa", "fod") for i, b in enumerate(fam[k])]
@@ -247,7 +249,7 @@ def _fit_curves(
         fitted[kind].append(e)
         left = c.strain - monotone_strain(c, direction)
         residual[f"{kind}{c.index}"] = (float(np.sqrt(np.mean(left**2))), float(np.abs(left).max()))
-    return fitted, residual
+    return fitted, residual, direction
 
 
 def _assemble(
@@ -260,12 +262,11 @@ def _assemble(
 ) -> tuple[_core.Model, dict[str, Any]]:
     temps = _temps(th, recs)
     fam, cold, hot = _cut(recs, temps, s)
-    fitted, residual = _fit_curves(fam, s, starts, workers)
+    fitted, residual, direction = _fit_curves(fam, s, starts, workers)
     tables, form = _tables(fam, fitted, cold, hot, s.levels)
     for rows in tables.values():
         for row in rows:
             row.pop("level_input", None)
-    direction = wire_direction([b for v in fam.values() for b in v])
     prov = {**provenance, "form": _form_text(form), "direction": direction}
     try:
         model = build_model(th, tables["foa"], tables["fod"], prov)
