@@ -69,6 +69,10 @@ class Rig:
     device_a: list[float] = field(default_factory=list)
     #: Per clear attempt: (the period after which it was applied, refused?).
     clears: list[tuple[int, bool]] = field(default_factory=list)
+    #: Per period: the loop's clock when its read returned (what the reading checks judge
+    #: ages by, a few microseconds before them).
+    read_at: list[float] = field(default_factory=list)
+    tap: ClockTap | None = None
     _next: float = math.nan
 
     @property
@@ -88,7 +92,11 @@ class Rig:
         if self.emulator is not None:
             self.emulator.sync()  # the frames sent so far taken, however loaded the machine
             self.device_a.append(self.emulator.state(0)[0])
+        if self.tap is not None:
+            self.tap.calls.clear()
         self.loop.period()
+        if self.tap is not None:  # the read's start and end are the period's first two calls
+            self.read_at.append(self.tap.calls[min(1, len(self.tap.calls) - 1)])
         # At its read or its command: a fault that began between them acts on this period.
         self.active.append(
             tuple(dict.fromkeys(self.daq.last_active + self.daq.last_command_active))
@@ -144,6 +152,19 @@ class Rig:
         return log
 
 
+class ClockTap:
+    """The loop's clock, noting each value it gives within a period."""
+
+    def __init__(self, clock: Callable[[], float]) -> None:
+        self.clock = clock
+        self.calls: list[float] = []
+
+    def __call__(self) -> float:
+        now = self.clock()
+        self.calls.append(now)
+        return now
+
+
 def fast_model(path: Path) -> Path:
     """The package's model with a tenth of the wire's mass: the model of `FAST_WIRE`."""
     doc = json.loads(MODEL.read_text())
@@ -197,16 +218,15 @@ def build(
     log_dir = tmp_path / "logs"
     log = McapLogger(run_log_path(log_dir), run=run_metadata("fault", period_s=TS))
     daq.open(["w"])
-    loop = ControlLoop(
-        daq, [p.spec for p in prepared], TS, log=log.log, clock=daq.clock, latching=True
-    )
+    tap = ClockTap(daq.clock)
+    loop = ControlLoop(daq, [p.spec for p in prepared], TS, log=log.log, clock=tap, latching=True)
     for act in config.actuator:  # as the daemon starts: open loop idles until told a current
         loop.set_open_loop(act.name, math.nan)
         if act.setpoint is not None:
             loop.set_setpoint(act.name, act.setpoint)
     commands = Commands(loop, lambda reason, at: None, lambda: None)
     model = config.actuator[0].model or MODEL
-    return Rig(loop, daq, log, log_dir, commands, config, Path(model), emulator)
+    return Rig(loop, daq, log, log_dir, commands, config, Path(model), emulator, tap=tap)
 
 
 @dataclass(frozen=True)

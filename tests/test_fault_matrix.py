@@ -328,8 +328,12 @@ def _detection(run: Run, row: Row, backend: str) -> int:
             if run_of == MAX_REJECTIONS:
                 return j
         raise AssertionError(f"never {MAX_REJECTIONS} updates refused in a row")
-    start = k - 1 if row.from_reading else k
-    return start + math.ceil(row.threshold_s / TS - 1e-9)
+    if row.from_reading:  # passed on the loop's clock (in real time a late period moves it)
+        at = run.rig.read_at
+        found = next((j for j in range(k, len(at)) if at[j] - at[k - 1] > row.threshold_s), None)
+        assert found is not None, f"{row.threshold_s} s never passed after period {k - 1}"
+        return found
+    return k + math.ceil(row.threshold_s / TS - 1e-9)
 
 
 def _response_detection(run: Run, backend: str) -> int:
