@@ -564,3 +564,37 @@ fn a_snapshot_with_invalid_settings_is_refused() {
         "thermal"
     );
 }
+
+/// Found by the settings property at 1e6 cases (a run that never ended): an iteration count
+/// from a settings file bounded nothing, so `mpc.max_iter` = 2^63 made one control step run for
+/// hours (and `ekf.curve_dev_points` likewise every update). Both are refused now, in the
+/// settings files and in a restored snapshot alike.
+#[test]
+fn an_iteration_count_cannot_make_a_step_unbounded() {
+    let preset = ControllerSettings::default();
+    for (section, key, value) in [
+        ("mpc", "max_iter", json!(9_223_372_036_854_775_807_u64)),
+        ("mpc", "max_iter", json!(101)),
+        ("ekf", "curve_dev_points", json!(4_000_000_000_u32)),
+        ("ekf", "curve_dev_points", json!(257)),
+    ] {
+        let mut v = doc(&preset);
+        v[section][key] = value.clone();
+        let err = ControllerSettings::from_json_over(&preset, &v.to_string())
+            .expect_err(&format!("{section}.{key} = {value} accepted"));
+        assert!(err.to_string().contains(key), "{err}");
+        let c = Controller::new(&model(), preset).unwrap();
+        let mut snap = doc(&c);
+        snap["settings"][section][key] = value.clone();
+        assert!(
+            serde_json::from_str::<Controller>(&snap.to_string()).is_err(),
+            "snapshot with {section}.{key} = {value} restored"
+        );
+    }
+    let mut mpc = doc(&MpcSettings::default());
+    mpc["max_iter"] = json!(100);
+    assert!(
+        MpcSettings::from_json(&mpc.to_string()).is_ok(),
+        "the bound itself"
+    );
+}

@@ -6,6 +6,10 @@ use serde::{Deserialize, Serialize};
 /// Most iterations per sample accepted by [`EkfSettings::validate`].
 pub const MAX_ITERATIONS: u32 = 16;
 
+/// Most temperatures of the curve-deviation guard accepted by [`EkfSettings::validate`]: each
+/// is two network evaluations in every update (the defaults use 12).
+pub const MAX_CURVE_DEV_POINTS: u32 = 256;
+
 /// The per-weight metric `S` (diagonal) of the process noise, the initial covariance and the cap.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -247,8 +251,12 @@ impl EkfSettings {
                 &format!("in 1..={MAX_ITERATIONS}"),
             );
         }
-        if self.curve_dev_points < 2 {
-            return bad("curve_dev_points", &self.curve_dev_points, ">= 2");
+        if !(2..=MAX_CURVE_DEV_POINTS).contains(&self.curve_dev_points) {
+            return bad(
+                "curve_dev_points",
+                &self.curve_dev_points,
+                &format!("in 2..={MAX_CURVE_DEV_POINTS}"),
+            );
         }
         if self.divergence_window < 1 {
             return bad("divergence_window", &self.divergence_window, ">= 1");

@@ -4,6 +4,10 @@ use super::{N2_MAX, NU_MAX};
 use crate::error::Error;
 use serde::{Deserialize, Serialize};
 
+/// Most LM iterations per solve accepted by [`MpcSettings::validate`]: a settings file must not
+/// be able to make one control step run without bound (the defaults use 6 and 8).
+pub const MAX_ITER_MAX: usize = 100;
+
 /// The damping matrix `D` of the LM step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -43,7 +47,7 @@ pub struct MpcSettings {
     pub mu0: f64,
     /// The factor mu is multiplied by on a rejected step and divided by on an accepted one (> 1).
     pub mu_factor: f64,
-    /// q, the most LM iterations (trial steps) per solve.
+    /// q, the most LM iterations (trial steps) per solve (0 ..= [`MAX_ITER_MAX`]; 0: the first guess).
     pub max_iter: usize,
     /// Stop once the (normalised) cost is at or below this (the thesis's "minimum specified
     /// value"; 0 never stops early).
@@ -135,6 +139,12 @@ impl MpcSettings {
         }
         if self.block < 1 || self.block > N2_MAX {
             return bad(format!("block must be in 1..={N2_MAX}, got {}", self.block));
+        }
+        if self.max_iter > MAX_ITER_MAX {
+            return bad(format!(
+                "max_iter must be in 0..={MAX_ITER_MAX}, got {}",
+                self.max_iter
+            ));
         }
         let nonneg = [
             ("lambda", self.lambda),
