@@ -72,7 +72,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
             ),
         ]:
             r = d.cli(*args)
-            assert r.returncode == 2 and why in r.stderr, (args, r.stderr)
+            assert r.returncode == 4 and why in r.stderr, (args, r.stderr)  # refused
             assert r.stderr.count("\n") == 1  # one line
         with ControlClient(sock) as c:
             bad = c.call({"cmd": "set", "strain": "0.02"})
@@ -100,7 +100,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
         rl = d.status()["reload"]
         assert rl["ok"] is True and "rebuilt: wire1" in rl["message"]
         r = d.cli("set", "0.045")
-        assert r.returncode == 2 and "[0, 0.04]" in r.stderr
+        assert r.returncode == 4 and "[0, 0.04]" in r.stderr
         assert d.cli("set", "0.02").returncode == 0
 
         # a bad file (u_max_a above the 6.5 A bound) keeps the old (reloaded) config, says why
@@ -115,7 +115,7 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
             and "u_max_a" in rl["message"]
             and "old config kept" in (rl["message"])
         )
-        assert d.cli("set", "0.045").returncode == 2  # still the reloaded range
+        assert d.cli("set", "0.045").returncode == 4  # still the reloaded range
         assert d.cli("set", "0.03").returncode == 0
         d.wait_until(d.status()["t"] + 0.3)
         t_term = d.status()["t"]
@@ -445,6 +445,40 @@ def _interrupt(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]
         proc.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack to stderr
         err = proc.communicate()[1]
         raise AssertionError(f"status --watch ignored SIGINT for {timeout} s: {err}")
+
+
+def test_status_watch_rides_through_a_daemon_restart(tmp_path, sockdir, model_file):
+    # A person watching the daemon while it is restarted: the watch says once that it is gone,
+    # keeps trying, and shows the new daemon (its new pid) once it answers; Ctrl-C ends it (0).
+    sock, logs = sockdir / "w.sock", tmp_path / "logs"
+    cfg = thin_config(tmp_path / "c.toml", sock, logs, sim_actuator(model_file), period_s=0.03)
+    first, second = DaemonProc(cfg, sock), None
+    watch = None
+    try:
+        first.wait_ready()
+        watch = subprocess.Popen(
+            [PYTHON, "-m", "smactl.cli", "status", "--watch", "0.2", "--socket", str(sock)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+        )
+        seen = _lines_until(watch, lambda t: f"smactl pid {first.proc.pid}," in t, timeout=60)
+        assert first.stop() == 0
+        seen += _lines_until(watch, lambda t: "retrying every 0.2 s" in t, timeout=30)
+        second = DaemonProc(cfg, sock)
+        second.wait_ready()
+        back = _lines_until(watch, lambda t: f"smactl pid {second.proc.pid}," in t, timeout=60)
+        out, _ = _interrupt(watch)
+        assert watch.returncode == 0, out
+        assert "the daemon answers again" in back
+        assert (seen + back).count("retrying") == 1, seen + back  # said once per outage
+    finally:
+        for proc in (first, second):
+            if proc is not None:
+                proc.kill()
+        if watch is not None and watch.poll() is None:
+            watch.kill()
 
 
 def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):

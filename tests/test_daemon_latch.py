@@ -61,12 +61,12 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
         d.wait_ready()
         _wait(d, lambda a: a["command_a"] > 0.0)
         nothing = d.cli("clear", "wire1", "--reason", "nothing yet")
-        assert nothing.returncode == 1 and "nothing latched" in nothing.stderr
+        assert nothing.returncode == 4 and "nothing latched" in nothing.stderr  # refused
         stale.touch()
         _wait(d, lambda a: a["fault"] == "sensor_stale")
         # (each clear gets its own decision: the one before is still in `status`)
         refused = d.cli("clear", "wire1", "--reason", "too soon")
-        assert refused.returncode == 1 and "cause is still present" in refused.stderr
+        assert refused.returncode == 4 and "cause is still present" in refused.stderr
         stale.unlink()
         # The loop's time is the readings' and stood still while they were stale: wait for
         # fresh ones, then for more than two log flushes (log_flush_s 0.5 s), so that what is

@@ -139,7 +139,7 @@ def test_config_check_command(tmp_path, model_file):
 
 def test_cli_without_a_daemon_is_one_line(tmp_path):
     r = smactl("set", "0.02", "--socket", str(tmp_path / "none.sock"))
-    assert r.returncode == 2
+    assert r.returncode == 3  # unreachable
     assert r.stderr.strip().count("\n") == 0 and "no daemon running" in r.stderr
     for args in (["set"], ["set", "abc"], ["traj", "ramp", "--start", "0", "--end", "0.01"]):
         r = smactl(*args, "--socket", "/tmp/x.sock")

@@ -37,7 +37,7 @@ def logs(tmp_path_factory):
 
 def parse(*argv):
     parser = argparse.ArgumentParser(prog="smactl")
-    cli.add_parser(parser.add_subparsers(dest="command", required=True))
+    cli.add_subcommands(parser.add_subparsers(dest="command", required=True).add_parser("sensor"))
     args = parser.parse_args(["sensor", *map(str, argv)])
     args.argv = list(map(str, argv))
     return args

@@ -31,7 +31,8 @@ from hypothesis import strategies as st
 
 from daemon_helpers import write_model
 from smactl.config import ConfigError, Problem, load_config
-from smactl.config.schema import MODES, ActuatorConfig, DaemonConfig, DaqConfig, SensorConfig
+from smactl.config.modes import MODES
+from smactl.config.schema import ActuatorConfig, DaemonConfig, DaqConfig, SensorConfig
 from smactl.loop.daemon.prepare import check as config_check
 from smactl_fuzz.harness import Target, canary_free, expect
 from smactl_fuzz.mutate import WEIRD, batches, damage, mutate_doc

@@ -29,7 +29,7 @@ import jsonschema
 from hypothesis import strategies as st
 
 from smactl.config import Config, validate_config
-from smactl.config.schema import MODES
+from smactl.config.modes import MODES
 from smactl.loop.control import RequestRecord, RequestValidator
 from smactl.loop.control.commands import ModeCommand, SetCommand, TrajCommand
 from smactl.loop.control.protocol import RefusalError, decode_request, reply, request_text

@@ -42,6 +42,7 @@ import numpy as np
 from tqdm import tqdm
 
 from smactl import _core, record
+from smactl.config.modes import MODES
 from smactl.config.settings import merge
 from smactl.experiments.report import figures_json
 from smactl.model import ModelError, parse_model
@@ -60,7 +61,6 @@ _INVALID_FAULTS = frozenset(
     {"daq_error", "sensor_missing", "sensor_stale", "sensor_non_finite", "sensor_out_of_range"}
 )
 #: The modes the controller knows; any other recorded mode is an error.
-_MODES = ("mpc", "pid", "open-loop")
 
 
 class ReplayError(ValueError):
@@ -408,7 +408,7 @@ def _replay_actuator(
             ctl.current_cap_a = cap if math.isfinite(cap) else None
         m = str(modes[k])
         if m != mode:
-            if m not in _MODES:
+            if m not in MODES:
                 raise ReplayError(f"{name}: step {k}: unknown mode {m!r} in the log")
             ctl.mode = m
             mode = m

@@ -15,26 +15,54 @@ one of smactl's own keys like `mpc.preset`, which `settings.actuator_patch` maps
 part of `smactl config check` (does `[daq] backend` resolve, are its options valid) lives with
 the backends, in `smactl.daq.plugins` (`check_config`, `check_report`).
 
-May import: `smactl._core`, the standard library and pydantic; nothing else of smactl (every
-other layer imports this one). This module re-exports the names the old `smactl.config` module
-had, so `from smactl.config import load_config, ConfigError, ...` keeps working.
+May import: `smactl._core`, `smactl._lazy`, the standard library and pydantic; nothing else of
+smactl (every other layer imports this one). This module re-exports the names the old
+`smactl.config` module had, so `from smactl.config import load_config, ConfigError, ...` keeps
+working; on first use (`smactl._lazy`), so that `smactl.config.paths` alone imports no pydantic.
 """
 
-from smactl.config.load import load_config, validate_config
-from smactl.config.paths import default_log_dir, default_socket_path
-from smactl.config.problems import MISSING, ConfigError, Problem
-from smactl.config.schema import (
-    BUILTIN_BACKENDS,
-    HARD_MAX_CURRENT_A,
-    HARD_MAX_TEMPERATURE_C,
-    MODES,
-    NAME_RE,
-    STRAIN_LIMIT,
-    ActuatorConfig,
-    Config,
-    DaemonConfig,
-    DaqConfig,
-    SensorConfig,
+from typing import TYPE_CHECKING
+
+from smactl._lazy import exports
+
+if TYPE_CHECKING:
+    from smactl.config.load import load_config, validate_config
+    from smactl.config.modes import MODES
+    from smactl.config.paths import default_log_dir, default_socket_path
+    from smactl.config.problems import MISSING, ConfigError, Problem
+    from smactl.config.schema import (
+        BUILTIN_BACKENDS,
+        HARD_MAX_CURRENT_A,
+        HARD_MAX_TEMPERATURE_C,
+        NAME_RE,
+        STRAIN_LIMIT,
+        ActuatorConfig,
+        Config,
+        DaemonConfig,
+        DaqConfig,
+        SensorConfig,
+    )
+
+__getattr__, __dir__ = exports(
+    __name__,
+    {
+        "load": ("load_config", "validate_config"),
+        "modes": ("MODES",),
+        "paths": ("default_log_dir", "default_socket_path"),
+        "problems": ("MISSING", "ConfigError", "Problem"),
+        "schema": (
+            "BUILTIN_BACKENDS",
+            "HARD_MAX_CURRENT_A",
+            "HARD_MAX_TEMPERATURE_C",
+            "NAME_RE",
+            "STRAIN_LIMIT",
+            "ActuatorConfig",
+            "Config",
+            "DaemonConfig",
+            "DaqConfig",
+            "SensorConfig",
+        ),
+    },
 )
 
 __all__ = [

@@ -36,6 +36,7 @@ from pydantic import (
     model_validator,
 )
 
+from smactl.config.modes import Mode
 from smactl.config.paths import default_log_dir, default_socket_path, default_state_dir
 from smactl.config.problems import Problem
 
@@ -75,10 +76,8 @@ NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 BUILTIN_BACKENDS = ("sim", "can", "replay", "fault", "camera")
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][\w.]*$")
 
-Mode = Literal["mpc", "pid", "open-loop"]
 #: What an actuator's driver is commanded (`[[actuator]] input`).
 InputKind = Literal["current", "voltage", "pwm", "power"]
-MODES: tuple[str, ...] = ("mpc", "pid", "open-loop")
 
 Number = Annotated[float, Strict()]
 Integer = Annotated[int, Strict()]

@@ -15,8 +15,9 @@ Inside the package `loop` imports the others; `messages`, `checks`, `latch` and 
 no sibling.
 """
 
+from smactl.config.modes import MODES
 from smactl.runner.checks import PREVIEW_MAX, ActuatorSpec, ActuatorState
-from smactl.runner.loop import FAULT_CODES, MODES, SLOW_IO_FRACTION, ControlLoop, LogFn
+from smactl.runner.loop import FAULT_CODES, SLOW_IO_FRACTION, ControlLoop, LogFn
 
 __all__ = [
     "FAULT_CODES",

@@ -72,8 +72,6 @@ SLOW_IO_FRACTION = 0.5
 #: is ignored.
 LogFn = Callable[[str, Mapping[str, Any]], object]
 
-MODES = ("mpc", "pid", "open-loop")
-
 
 def _response_check(spec: ActuatorSpec, ts: float, t0: float = math.nan) -> ResponseCheck | None:
     """The heater check `spec` asks for (its model from temperature `t0`, default ambient), or

@@ -1,6 +1,6 @@
 """`smactl sensor ...`: the sensing commands, as functions of parsed arguments.
 
-`add_parser(subparsers)` adds `sensor calibrate|gauge-factor|report` to an argparse parser; each
+`add_subcommands(parser)` adds `calibrate|gauge-factor|report` to the `sensor` parser; each
 sets `func`, which returns the exit status (0 ok, 2 bad input). The commands read MCAP logs with
 the topics of `smactl.sensing.logs`:
 
@@ -157,11 +157,8 @@ def _result_key(kind: str) -> str:
     return kind.removeprefix("sensing-").replace("-", "_")
 
 
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Adds `sensor` and its three subcommands; each sets `func(args) -> int`."""
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "sensor", help="Nitinol strain/force sensing: calibrate, report"
-    )
+def add_subcommands(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Adds the three subcommands to `sensor`'s parser `p`; each sets `func(args) -> int`."""
     sub = p.add_subparsers(dest="sensor_command", required=True)
 
     c = sub.add_parser("calibrate", help="fit T (3.11) from a calibration log")
@@ -202,7 +199,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """`python -m smactl.sensing.cli ...` until the main CLI wires `sensor` in."""
     parser = argparse.ArgumentParser(prog="smactl")
-    add_parser(parser.add_subparsers(dest="command", required=True))
+    add_subcommands(parser.add_subparsers(dest="command", required=True).add_parser("sensor"))
     args = parser.parse_args(argv)
     args.argv = argv if argv is not None else sys.argv[1:]
     return int(args.func(args))

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail, progress_bar
 
 if TYPE_CHECKING:
@@ -420,9 +421,9 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def register(sub: Any) -> None:
     """Adds `smactl camera calibrate|measure|check|validate|render`."""
-    top = sub.add_parser(
+    top = add_command(
+        sub,
         "camera",
-        help="strain from a camera: calibrate, measure the marker, check, validate, render",
         description=__doc__.split("\n\n")[0].replace("\n", " "),
     )
     cmds = top.add_subparsers(dest="camera_command", metavar="CAMERA_COMMAND", required=True)

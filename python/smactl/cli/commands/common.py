@@ -3,22 +3,41 @@
 from __future__ import annotations
 
 import argparse
+import enum
 import math
 import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
 
-from tqdm import tqdm
+
+class ExitCode(enum.IntEnum):
+    """What `smactl`'s exit status means (every command; listed in `smactl --help`)."""
+
+    #: Done.
+    OK = 0
+    #: The command ran and did not succeed: an invalid config or input, a check that found
+    #: problems, a replay that differs.
+    FAILED = 1
+    #: The command line cannot be run as given: an unknown option, a bad or missing value,
+    #: contradicting options, a named file missing (or an output there already, without --force).
+    USAGE = 2
+    #: No daemon answered on the control socket: not running, another socket, no reply in time.
+    UNREACHABLE = 3
+    #: The daemon answered and refused: a value out of range, an unknown actuator, a clear
+    #: while the fault's cause is present.
+    REFUSED = 4
+    #: Interrupted (Ctrl-C).
+    INTERRUPTED = 130
 
 
 class CommandError(Exception):
     """An error the user can fix; printed without a traceback."""
 
 
-def fail(message: str, code: int = 2) -> NoReturn:
-    """Prints `smactl: error: message` to stderr and exits."""
+def fail(message: str, code: int = ExitCode.USAGE) -> NoReturn:
+    """Prints `smactl: error: message` to stderr and exits with `code` (`ExitCode`)."""
     print(f"smactl: error: {message}", file=sys.stderr)
-    raise SystemExit(code)
+    raise SystemExit(int(code))
 
 
 def finite_argument(
@@ -39,6 +58,8 @@ def progress_bar(
     total: int, desc: str, enabled: bool = True, unit: str = "step"
 ) -> tuple[Callable[[int, int], None], Any]:
     """A `progress(done, total)` callback backed by a tqdm bar on stderr, and the bar (close it)."""
+    from tqdm import tqdm  # here: the daemon's clients start without it
+
     bar = tqdm(
         total=total,
         desc=desc,
@@ -53,8 +74,3 @@ def progress_bar(
         bar.update(done - bar.n)
 
     return update, bar
-
-
-def register(sub: Any) -> None:
-    """Not a command module: registers nothing."""
-    del sub

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from smactl import _core
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 from smactl.cli.commands.identify import (
     _check_output,
@@ -45,9 +46,9 @@ from smactl.model.identify.thermal import estimate_temperatures
 
 def register(sub: Any) -> None:
     """Adds `fit`."""
-    f = sub.add_parser(
+    f = add_command(
+        sub,
         "fit",
-        help="fit a model file from recordings: an identification log, or any records",
         description="One identification log (smactl identify's): rebuilds its curves and fits "
         "the model, bit for bit the live run's unless --thermal changes the temperature model. "
         "Any other logs (records imported by smactl import, runs): fits from what they hold "

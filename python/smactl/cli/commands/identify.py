@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from smactl import _core
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail, finite_argument, progress_bar
 from smactl.daq.base import DaqBackend
 from smactl.mcaplog import LogAttachment
@@ -53,9 +54,9 @@ def _number(text: str) -> float:
 
 def register(sub: Any) -> None:
     """Adds `identify`."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "identify",
-        help="identify a wire: FOR curves, one network each, into a model file",
         description="Runs the identification protocol (13 FOD and 13 FOA curves from 150 to "
         "500 mA at 5 mA/s by default) on a DAQ backend, records it to MCAP and fits the model "
         "file. Without --config: the simulated wire (sim backend).",

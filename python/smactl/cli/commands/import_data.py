@@ -13,6 +13,7 @@ import sys
 import time
 from typing import Any
 
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 
 EXAMPLE = """\
@@ -132,9 +133,9 @@ def _import(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Adds `smactl import`."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "import",
-        help="bring a bench's recordings (CSV, MAT, Parquet, MCAP) in as smactl logs",
         description="Reads the recordings a mapping file names (CSV/TSV with a header row, "
         "MATLAB .mat v5 and v7.3 (h5py: pip install 'smactl[mat73]'), Parquet (pyarrow: "
         "pip install 'smactl[parquet]'), MCAP of other tools with json messages), converts "

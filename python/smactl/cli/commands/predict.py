@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 
 
@@ -87,9 +88,9 @@ OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
 
 def register(sub: Any) -> None:
     """Adds `smactl predict`."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "predict",
-        help="predict a recorded run with a model: open loop, one step, N steps, persistence",
         description=__doc__.split("\n\n")[0].replace("\n", " "),
     )
     for flags, kwargs in OPTIONS:

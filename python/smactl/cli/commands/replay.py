@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 
 
@@ -77,9 +78,9 @@ def _replay(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Adds `smactl replay`."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "replay",
-        help="re-run a log's controller on its recorded inputs (determinism check, what-if)",
         description="Re-runs the model and controller attached to LOG on its recorded inputs "
         "and reports whether every recorded decision (command, predicted strain, EKF update, "
         "estimated temperature) is reproduced bit for bit; the first difference names the "

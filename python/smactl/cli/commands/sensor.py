@@ -5,9 +5,11 @@ from __future__ import annotations
 
 from typing import Any
 
+from smactl.cli.commands import add_command
+
 
 def register(sub: Any) -> None:
     """Adds `sensor` and its subcommands."""
-    from smactl.sensing.cli import add_parser
+    from smactl.sensing.cli import add_subcommands
 
-    add_parser(sub)
+    add_subcommands(add_command(sub, "sensor"))

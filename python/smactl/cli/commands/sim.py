@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from smactl import experiments
+from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail, progress_bar
 from smactl.daq.base import DaqError
 from smactl.daq.plugins import PluginError, create_backend
@@ -211,9 +212,9 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def register(sub: Any) -> None:
     """Adds `sim` and `demo`."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "sim",
-        help="run one experiment on the simulated wire, faster than real time",
         description="Runs one of the thesis's experiments in closed loop (or open loop) on the "
         "simulated wire as fast as the CPU allows and logs it to MCAP.",
     )
@@ -264,9 +265,9 @@ def register(sub: Any) -> None:
     _common(p)
     p.set_defaults(func=_sim)
 
-    d = sub.add_parser(
+    d = add_command(
+        sub,
         "demo",
-        help="identify the simulated wire, run every experiment, write the report",
         description="Identifies the simulated wire, runs the thesis's experiments with the "
         "ANPMPC and the PID baseline, calibrates the simulated sensorized shaft, and writes "
         "one MCAP log per experiment and controller, the model and report.md into OUT.",
@@ -276,9 +277,9 @@ def register(sub: Any) -> None:
     _common(d)
     d.set_defaults(func=_demo)
 
-    e = sub.add_parser(
+    e = add_command(
+        sub,
         "evaluate",
-        help="experiments over wires x seeds x scenarios, against the PID and the floor",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Runs each closed-loop experiment on each simulated wire, under each "
         "disturbance scenario, with each plant seed, three times: the ANPMPC, the PID and the "

@@ -14,28 +14,61 @@ Inside the package, `server` imports the others; `transport`, `requests` and `cl
 `protocol` (and `requests` also `commands`); `protocol` and `commands` import no sibling.
 """
 
-from smactl.loop.control.client import ControlClient
-from smactl.loop.control.commands import (
-    ClearCommand,
-    Command,
-    ModeCommand,
-    ReloadCommand,
-    RequestRecord,
-    SetCommand,
-    StopCommand,
-    TrajCommand,
+from typing import TYPE_CHECKING
+
+from smactl._lazy import exports
+
+if TYPE_CHECKING:
+    from smactl.loop.control.client import ControlClient
+    from smactl.loop.control.commands import (
+        ClearCommand,
+        Command,
+        ModeCommand,
+        ReloadCommand,
+        RequestRecord,
+        SetCommand,
+        StopCommand,
+        TrajCommand,
+    )
+    from smactl.loop.control.protocol import (
+        COMMANDS,
+        MAX_CLIENTS,
+        MAX_LOGGED_REQUEST,
+        MAX_PENDING_REPLY_BYTES,
+        MAX_REQUEST_BYTES,
+        ControlError,
+        RefusedError,
+    )
+    from smactl.loop.control.requests import RequestValidator
+    from smactl.loop.control.server import ControlServer
+
+__getattr__, __dir__ = exports(
+    __name__,
+    {
+        "client": ("ControlClient",),
+        "commands": (
+            "ClearCommand",
+            "Command",
+            "ModeCommand",
+            "ReloadCommand",
+            "RequestRecord",
+            "SetCommand",
+            "StopCommand",
+            "TrajCommand",
+        ),
+        "protocol": (
+            "COMMANDS",
+            "MAX_CLIENTS",
+            "MAX_LOGGED_REQUEST",
+            "MAX_PENDING_REPLY_BYTES",
+            "MAX_REQUEST_BYTES",
+            "ControlError",
+            "RefusedError",
+        ),
+        "requests": ("RequestValidator",),
+        "server": ("ControlServer",),
+    },
 )
-from smactl.loop.control.protocol import (
-    COMMANDS,
-    MAX_CLIENTS,
-    MAX_LOGGED_REQUEST,
-    MAX_PENDING_REPLY_BYTES,
-    MAX_REQUEST_BYTES,
-    ControlError,
-    RefusedError,
-)
-from smactl.loop.control.requests import RequestValidator
-from smactl.loop.control.server import ControlServer
 
 __all__ = [
     "COMMANDS",

@@ -9,7 +9,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
 
-from smactl.config.schema import MODES, Config
+from smactl.config.modes import MODES
+from smactl.config.schema import Config
 from smactl.loop.control.commands import (
     ClearCommand,
     Command,

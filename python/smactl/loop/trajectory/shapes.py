@@ -1,42 +1,18 @@
-"""Reference trajectories for `smactl traj`: step, sine, ramp and file (a table), each a pure
-function of the time since it started, `tau` (s).
-
-Before the start (`tau < 0`, or `tau` nan) every trajectory gives its initial value; after its
-duration it holds its final value. `bounds()` is a range containing every value the trajectory
-can take, so a request can be checked against the configured setpoint range before it is
-accepted. `values(taus)` is the vectorised form (NumPy), for simulations.
-
-Request form (the `traj` request of the control socket, docs/protocol.md):
-
-- `{"kind": "step", "levels": [0.01, 0.03, 0.02], "dwell_s": 10, "repeat": false}`
-- `{"kind": "sine", "offset": 0.02, "amplitude": 0.01, "freq_hz": 0.05, "phase_rad": 0,
-  "duration_s": null}`
-- `{"kind": "ramp", "start": 0.0, "end": 0.03, "duration_s": 20}` (or `"rate": 0.0015` per s)
-- `{"kind": "file", "path": "/abs/path.csv"}` or `{"kind": "file", "samples": [[t, v], ...]}`:
-  linear interpolation between samples; CSV with two columns `t,value`, `#` comments and an
-  optional header line.
-"""
+"""The trajectories themselves: step, sine, ramp and table (a file's), each a pure function of
+the time since it started, and the CSV reader of `traj file`. Plain Python (NumPy only inside
+the vectorised `values`), so the `smactl traj` client reads a file without importing it."""
 
 from __future__ import annotations
 
 import math
 import os
 import stat
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING
 
-import numpy as np
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    Strict,
-    TypeAdapter,
-    ValidationError,
-    model_validator,
-)
+if TYPE_CHECKING:  # the vectorised forms import NumPy when called
+    import numpy as np
 
 #: Largest table a `file` trajectory may hold, and the largest CSV read.
 MAX_SAMPLES = 100_000
@@ -56,6 +32,8 @@ def _tau(tau: float) -> float:
 
 
 def _taus(taus: np.ndarray) -> np.ndarray:
+    import numpy as np
+
     t = np.asarray(taus, dtype=float)
     return np.where(t > 0.0, t, 0.0)
 
@@ -95,6 +73,8 @@ class Step:
 
     def values(self, taus: np.ndarray) -> np.ndarray:
         """`value` at every element of `taus`."""
+        import numpy as np
+
         t = _taus(taus)
         n = len(self.levels)
         with np.errstate(invalid="ignore"):
@@ -140,6 +120,8 @@ class Sine:
 
     def values(self, taus: np.ndarray) -> np.ndarray:
         """`value` at every element of `taus`."""
+        import numpy as np
+
         t = np.minimum(_taus(taus), self.duration_s)
         t = np.where(np.isinf(t), 0.0, t)
         return self.offset + self.amplitude * np.sin(2 * np.pi * self.freq_hz * t + self.phase_rad)
@@ -180,6 +162,8 @@ class Ramp:
 
     def values(self, taus: np.ndarray) -> np.ndarray:
         """`value` at every element of `taus`."""
+        import numpy as np
+
         x = _taus(taus) / self.duration_s
         return np.where(
             x >= 1.0, self.end, self.start + (self.end - self.start) * np.minimum(x, 1.0)
@@ -238,6 +222,8 @@ class Table:
 
     def values(self, taus: np.ndarray) -> np.ndarray:
         """`value` at every element of `taus`."""
+        import numpy as np
+
         out: np.ndarray = np.interp(_taus(taus), np.asarray(self.times), np.asarray(self.points))
         return out
 
@@ -287,120 +273,6 @@ def _is_header(cells: Sequence[str]) -> bool:
 
 
 Trajectory = Step | Sine | Ramp | Table
-
-# -- requests ---------------------------------------------------------------------------------
-
-Num = Annotated[float, Strict()]
-
-
-class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
-class StepSpec(_Spec):
-    """`kind = "step"`."""
-
-    kind: Literal["step"]
-    levels: list[Num] = Field(min_length=1, max_length=MAX_LEVELS)
-    dwell_s: Num = Field(gt=0)
-    repeat: Annotated[bool, Strict()] = False
-
-
-class SineSpec(_Spec):
-    """`kind = "sine"`."""
-
-    kind: Literal["sine"]
-    offset: Num
-    amplitude: Num
-    freq_hz: Num = Field(gt=0, le=1000)
-    phase_rad: Num = 0.0
-    duration_s: Num | None = Field(None, gt=0)
-
-
-class RampSpec(_Spec):
-    """`kind = "ramp"`: give `duration_s` or `rate`."""
-
-    kind: Literal["ramp"]
-    start: Num
-    end: Num
-    duration_s: Num | None = Field(None, gt=0)
-    rate: Num | None = Field(None, gt=0, description="units per second")
-
-    @model_validator(mode="after")
-    def _one(self) -> RampSpec:
-        if (self.duration_s is None) == (self.rate is None):
-            raise ValueError("give exactly one of duration_s and rate")
-        return self
-
-
-class FileSpec(_Spec):
-    """`kind = "file"`: an absolute CSV path (read by the daemon) or inline `samples`."""
-
-    kind: Literal["file"]
-    path: str | None = None
-    samples: list[tuple[Num, Num]] | None = Field(None, min_length=1, max_length=MAX_SAMPLES)
-
-    @model_validator(mode="after")
-    def _one(self) -> FileSpec:
-        if (self.path is None) == (self.samples is None):
-            raise ValueError("give exactly one of path and samples")
-        if self.path is not None and not Path(self.path).is_absolute():
-            raise ValueError(f"path must be absolute (the daemon reads it), got {self.path!r}")
-        return self
-
-
-Spec = Annotated[StepSpec | SineSpec | RampSpec | FileSpec, Field(discriminator="kind")]
-_SPEC: TypeAdapter[Any] = TypeAdapter(Spec)
-
-
-def _why(err: ValidationError) -> str:
-    parts = []
-    for e in err.errors(include_url=False):
-        # loc[0] is the union tag (e.g. "step"); list indices are dropped from the key
-        key = ".".join(str(x) for x in e["loc"][1:] if not isinstance(x, int)) or "traj"
-        kind = e["type"]
-        if kind in ("union_tag_invalid", "union_tag_not_found"):
-            key, msg = "kind", "must be one of step, sine, ramp, file"
-        elif kind == "missing":
-            msg = "required"
-        elif kind == "extra_forbidden":
-            msg = "unknown key"
-        else:
-            msg = e["msg"].removeprefix("Value error, ")
-        parts.append(f"{key}: {msg}")
-    return "; ".join(parts)
-
-
-def parse_trajectory(spec: Mapping[str, Any]) -> Trajectory:
-    """Build a trajectory from its request form (see the module doc); `TrajectoryError` names
-    the key at fault. A `file` path is read here (at most MAX_FILE_BYTES)."""
-    try:
-        s = _SPEC.validate_python(dict(spec))
-    except ValidationError as err:
-        raise TrajectoryError(_why(err)) from err
-    if isinstance(s, StepSpec):
-        return Step(tuple(s.levels), s.dwell_s, s.repeat)
-    if isinstance(s, SineSpec):
-        duration = s.duration_s if s.duration_s is not None else math.inf
-        return Sine(s.offset, s.amplitude, s.freq_hz, s.phase_rad, duration)
-    if isinstance(s, RampSpec):
-        if s.rate is not None:
-            return Ramp.with_rate(s.start, s.end, s.rate)
-        assert s.duration_s is not None
-        return Ramp(s.start, s.end, s.duration_s)
-    if s.samples is not None:
-        return Table(tuple(t for t, _ in s.samples), tuple(v for _, v in s.samples))
-    assert s.path is not None
-    try:
-        text = read_csv_file(s.path)
-    except (OSError, UnicodeDecodeError, TrajectoryError):
-        # One message whatever went wrong: the daemon reads on behalf of a client that may not
-        # be allowed to know whether the path exists, is readable, or what it is.
-        raise TrajectoryError(
-            f"path: cannot read {s.path} as a trajectory file (a readable regular file of at "
-            f"most {MAX_FILE_BYTES} bytes, UTF-8 CSV)"
-        ) from None
-    return Table.from_csv(text)
 
 
 def read_csv_file(path: str | os.PathLike[str]) -> str:
