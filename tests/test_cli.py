@@ -80,6 +80,8 @@ print(json.dumps({"code": code, "heavy": heavy}))
         ["traj", "step", "--levels", "0.01,0.02", "--dwell", "1"],
         ["traj", "file", "{csv}"],
         ["mode", "pid"],
+        ["pid", "--kp", "-20"],
+        ["pid"],
         ["status"],
         ["stop"],
         ["clear", "w", "--reason", "checked"],

@@ -24,6 +24,7 @@ from smactl.loop.control import (
     ControlError,
     ControlServer,
     ModeCommand,
+    PidCommand,
     RefusedError,
     ReloadCommand,
     SetCommand,
@@ -110,6 +111,7 @@ def test_accepted_commands_reach_the_queue(server):
         c.stop()
         c.stop(actuator="left", exit=True)
         c.reload()
+        assert c.pid("left", kp=-20, td=0) == {"queued": "pid", "actuator": "left"}
     cmds = server.drain()
     assert [type(x) for x in cmds] == [
         SetCommand,
@@ -120,6 +122,7 @@ def test_accepted_commands_reach_the_queue(server):
         StopCommand,
         StopCommand,
         ReloadCommand,
+        PidCommand,
     ]
     assert (cmds[0].actuator, cmds[0].strain, cmds[0].current_a) == ("left", 0.02, None)
     assert (cmds[1].actuator, cmds[1].current_a) == ("right", 0.3)
@@ -128,8 +131,9 @@ def test_accepted_commands_reach_the_queue(server):
     assert cmds[4].quantity == "current" and cmds[4].trajectory.bounds() == (0.2, 0.4)
     assert cmds[5].actuator is None and not cmds[5].exit
     assert cmds[6].actuator == "left" and cmds[6].exit
+    assert (cmds[8].actuator, cmds[8].gains) == ("left", {"kp": -20.0, "td": 0.0})
     assert server.drain() == []
-    assert all(r.accepted for r in server.records) and len(server.records) == 8
+    assert all(r.accepted for r in server.records) and len(server.records) == 9
 
 
 REFUSALS = [
@@ -186,8 +190,14 @@ REFUSALS = [
     ),
     (
         {"cmd": "fly"},
-        "cmd: unknown command 'fly' (known: set, traj, mode, status, stop, reload, clear)",
+        "cmd: unknown command 'fly' (known: set, traj, mode, pid, status, stop, reload, clear)",
     ),
+    ({"cmd": "pid", "actuator": "left"}, "pid: give at least one gain (kp, ti, td, n_filter, tt)"),
+    ({"cmd": "pid", "actuator": "left", "ti": -1}, "pid.ti must be finite and > 0, got -1"),
+    ({"cmd": "pid", "actuator": "left", "tt": 0.0}, "pid.tt must be finite and > 0, got 0"),
+    ({"cmd": "pid", "actuator": "left", "kp": "-3"}, "kp: Input should be a valid number"),
+    ({"cmd": "pid", "actuator": "left", "kp": -3, "u_max": 2}, "u_max: unknown key"),
+    ({"cmd": "pid", "kp": -3}, "actuator: required when several are configured"),
     ({"strain": 0.01}, "cmd: unknown command None"),
     ({"cmd": "status", "verbose": True}, "verbose: unknown key"),
     ({"cmd": "stop", "actuator": "nobody"}, "unknown actuator 'nobody'"),

@@ -31,7 +31,7 @@ from hypothesis import strategies as st
 from smactl.config import Config, validate_config
 from smactl.config.modes import MODES
 from smactl.loop.control import RequestRecord, RequestValidator
-from smactl.loop.control.commands import ModeCommand, SetCommand, TrajCommand
+from smactl.loop.control.commands import ModeCommand, PidCommand, SetCommand, TrajCommand
 from smactl.loop.control.protocol import RefusalError, decode_request, reply, request_text
 from smactl.mcaplog import decode_message, encode_message
 from smactl.mcaplog.schemas import COMMAND
@@ -138,6 +138,17 @@ def requests(files: tuple[str, ...]) -> st.SearchStrategy[dict[str, Any]]:
         req("set", {}, {"strain": _number(-0.01, 0.05), "current_a": _number(0.1, 0.5)}),
         traj,
         req("mode", {"mode": st.sampled_from([*MODES, "bogus"])}, {}),
+        req(
+            "pid",
+            {},
+            {
+                "kp": _number(-100, 0),
+                "ti": _number(0, 10),
+                "td": _number(0, 1),
+                "n_filter": _number(0, 20),
+                "tt": _number(0, 10),
+            },
+        ),
         req("stop", {}, {"exit": st.booleans()}),
         req("clear", {}, {"reason": st.text(max_size=300)}),
         st.fixed_dictionaries({"cmd": st.sampled_from(["status", "reload"])}),
@@ -192,6 +203,11 @@ def _accepted(cmd: Any) -> None:
             expect(_in(v, lo, hi), f"traj value {v!r} at tau {tau} outside [{lo}, {hi}]: {cmd}")
     elif isinstance(cmd, ModeCommand):
         expect(cmd.mode in MODES, f"unknown mode accepted: {cmd}")
+    elif isinstance(cmd, PidCommand):
+        g = cmd.gains
+        expect(bool(g) and all(math.isfinite(v) for v in g.values()), f"pid gains: {cmd}")
+        positive = all(g.get(k, 1.0) > 0 for k in ("ti", "n_filter", "tt"))
+        expect(positive and g.get("td", 0.0) >= 0, f"pid gain out of range accepted: {cmd}")
 
 
 _COMMANDS = jsonschema.Draft202012Validator(COMMAND)

@@ -10,7 +10,9 @@ given (`strain`, `setpoint`, `resistance_ohm`, `valid`, `open_loop_a` and, when 
 was known ahead, `setpoint_preview` of `/sma/ID/state`; after a cleared fault the restart
 `reset_c` and the output ramp's `current_cap_a`), in
 the recorded `mode` (a change of mode is applied before the period it first appears in, as the
-loop does), and its decisions are compared bit for bit with the recorded ones (`FIELDS`).
+loop does) and with the PID gains a `smactl pid` request set (the `pid_gains_changed` event's
+`gains`, applied before the period it names, as the loop did; over a what-if's settings too),
+and its decisions are compared bit for bit with the recorded ones (`FIELDS`).
 
 JSON keeps floats exactly; a non-finite number is logged as `null`, so a replayed non-finite
 value matches a recorded `null`. Logs written before `valid` and `open_loop_a` were logged are
@@ -372,8 +374,21 @@ def _same(recorded: np.ndarray, replayed: np.ndarray) -> np.ndarray:
     return cast(np.ndarray, same)
 
 
+def pid_changes(events: Sequence[Mapping[str, Any]], actuator: str) -> dict[int, str]:
+    """The PID gains `smactl pid` set on `actuator` during a daemon run, by the period they
+    apply from (the loop's count, the `pid_gains_changed` event's `period`), as the JSON the
+    core's `set_pid_gains` takes; the last of several before one period wins."""
+    out = {}
+    for e in events:
+        if e.get("code") == "pid_gains_changed" and e.get("actuator") == actuator:
+            period, gains = e.get("period"), e.get("gains")
+            if isinstance(period, int) and isinstance(gains, Mapping):
+                out[period] = json.dumps(dict(gains))
+    return out
+
+
 def _replay_actuator(
-    name: str, a: ActuatorData, setup: _Setup, bar: tqdm[Any]
+    name: str, a: ActuatorData, setup: _Setup, bar: tqdm[Any], retunes: Mapping[int, str]
 ) -> tuple[ActuatorReplay, ActuatorData]:
     s, c = a.state, a.control
     n = len(a)
@@ -412,6 +427,8 @@ def _replay_actuator(
                 raise ReplayError(f"{name}: step {k}: unknown mode {m!r} in the log")
             ctl.mode = m
             mode = m
+        if (gains := retunes.get(k)) is not None:
+            ctl.set_pid_gains(gains)
         pv = preview[k] if preview is not None else None
         o = step(
             float(strain[k]),
@@ -511,7 +528,10 @@ def replay(
     ) as bar:
         for name, a in run.actuators.items():
             try:
-                results[name], replayed[name] = _replay_actuator(name, a, setups[name], bar)
+                retunes = pid_changes(run.events, name)
+                results[name], replayed[name] = _replay_actuator(
+                    name, a, setups[name], bar, retunes
+                )
             except _core.SmactlError as e:
                 raise ReplayError(f"{run.source}: {name}: the controller refused: {e}") from e
     replay_s = time.perf_counter() - t0

@@ -23,7 +23,7 @@ use crate::ekf::{Anpm, EkfReport, EkfSettings, EkfStatus};
 use crate::error::Error;
 use crate::model::ModelFile;
 use crate::mpc::{Mpc, MpcInput, MpcSettings};
-use crate::pid::{Pid, PidSettings};
+use crate::pid::{Pid, PidGains, PidSettings};
 use crate::preisach::{Memory, Npm};
 use crate::thermal::{InputKind, ThermalParams};
 use serde::{Deserialize, Serialize};
@@ -708,6 +708,19 @@ impl Controller {
                 .bumpless(s.u_prev, s.last_setpoint, s.last_strain, 0.0);
         }
         s.mode = mode;
+    }
+
+    /// New PID gains while running (`smactl pid`), in any mode: bumpless in `pid` mode (the next
+    /// step goes on from the current applied now, [`Pid::retune`]); in the others they are the
+    /// gains the PID is switched in with. Returns the PID settings now in force; gains the
+    /// PID settings refuse change nothing (the error names the field and the value).
+    pub fn set_pid_gains(&mut self, gains: &PidGains) -> Result<PidSettings, Error> {
+        let s = &mut self.state;
+        let new = s.settings.pid.with_gains(gains)?;
+        s.pid
+            .retune(new, s.u_prev, s.last_setpoint, s.last_strain)?;
+        s.settings.pid = new;
+        Ok(new)
     }
 
     /// The settings in force (limits copied into the MPC and PID settings).
@@ -1467,6 +1480,57 @@ mod tests {
             assert_eq!(oa.strain_pred.to_bits(), ob.strain_pred.to_bits());
             (ua, ub) = (oa.command_a, ob.command_a);
         }
+    }
+
+    #[test]
+    fn pid_gains_change_bumplessly_and_bad_ones_change_nothing() {
+        let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
+        c.set_mode(Mode::Pid);
+        let mut plant = ModelPlant::new();
+        let (mut u, mut y) = (0.0, 0.0);
+        for k in 0..600 {
+            y = plant.step(u);
+            u = c
+                .step(&input(y, if k < 300 { 0.02 } else { 0.03 }))
+                .command_a;
+        }
+        let before = serde_json::to_string(&c).unwrap();
+        // Refused: the error names the field and the value, and nothing changed.
+        let bad = PidGains {
+            kp: Some(-10.0),
+            ti: Some(-1.0),
+            ..PidGains::default()
+        };
+        let e = c.set_pid_gains(&bad).unwrap_err().to_string();
+        assert!(e.contains("pid.ti") && e.contains("-1"), "{e}");
+        assert_eq!(serde_json::to_string(&c).unwrap(), before);
+        // Accepted: the next step on the same reading goes on from the current applied now,
+        // although the proportional term alone would move it by (kp' - kp) e.
+        let old = c.settings().pid;
+        let gains = PidGains {
+            kp: Some(old.kp * 3.0),
+            ti: Some(2.0),
+            td: Some(0.0),
+            ..PidGains::default()
+        };
+        let new = c.set_pid_gains(&gains).unwrap();
+        assert_eq!(
+            (new.kp, new.ti, new.td, new.tt),
+            (old.kp * 3.0, 2.0, 0.0, old.tt)
+        );
+        assert_eq!(
+            (new.ts, new.u_min, new.u_max),
+            (old.ts, old.u_min, old.u_max)
+        );
+        assert_eq!(c.settings().pid, new);
+        let e = 0.03 - y;
+        assert!(((new.kp - old.kp) * e).abs() > 1e-6, "a jump to hide: {e}");
+        let next = c.step(&input(y, 0.03)).command_a;
+        assert!((next - u).abs() < 1e-12, "{next} after {u}");
+        // The snapshot (gains included) restores.
+        let text = serde_json::to_string(&c).unwrap();
+        let back: Controller = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.settings().pid, new);
     }
 
     #[test]

@@ -13,7 +13,8 @@
 //!   inverse; 0 when unused).
 //!
 //! Bumpless switching: [`Pid::bumpless`] sets the integrator so that, for the present setpoint
-//! and measurement, the output equals the current being applied now.
+//! and measurement, the output equals the current being applied now. [`Pid::retune`] takes new
+//! gains the same way: the next output goes on from the present current, whatever the gains.
 //!
 //! Tuning: [`PidSettings::from_step_response`] is the IMC-PID rule for a first-order plus dead
 //! time model (Rivera, Morari & Skogestad 1986; Seborg et al., *Process Dynamics and Control*,
@@ -35,7 +36,7 @@ mod tests;
 mod tuning;
 
 pub use controller::{Pid, PidOutput, PidStatus};
-pub use settings::PidSettings;
+pub use settings::{PidGains, PidSettings};
 pub use tuning::{fit_fopdt, Fopdt};
 
 use crate::error::Error;

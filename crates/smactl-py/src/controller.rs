@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use smactl_core::controller::{Controller, ControllerSettings, Mode, Preview, StepInput};
 use smactl_core::model::ModelFile;
+use smactl_core::pid::{PidGains, PidSettings};
 use smactl_core::Error;
 use std::time::Instant;
 
@@ -32,6 +33,20 @@ fn controller_settings(preset: &str, patch: Option<&str>) -> Result<String> {
         None => base.validated()?,
     };
     serde_json::to_string(&s).map_err(|e| BindError::from(Error::InvalidInput(e.to_string())))
+}
+
+/// New PID gains for `c` (JSON object, any of `kp`, `ti`, `td`, `n_filter`, `tt`), bumpless;
+/// the PID settings in force after, as a dict.
+fn retune<'py>(py: Python<'py>, c: &mut Controller, gains_json: &str) -> Result<Bound<'py, PyAny>> {
+    let gains = PidGains::from_json(gains_json)?;
+    let new = c.set_pid_gains(&gains)?;
+    pid_dict(py, &new)
+}
+
+fn pid_dict<'py>(py: Python<'py>, s: &PidSettings) -> Result<Bound<'py, PyAny>> {
+    let text =
+        serde_json::to_string(s).map_err(|e| BindError::from(Error::Model(e.to_string())))?;
+    crate::settings::text_to_py(py, &text)
 }
 
 fn snapshot_of(c: &Controller) -> String {
@@ -129,6 +144,21 @@ impl PyController {
     /// The settings in force, as JSON.
     fn settings_json(&self) -> String {
         serde_json::to_string(self.inner.settings()).unwrap_or_default()
+    }
+
+    /// New PID gains (JSON: any of `kp`, `ti`, `td`, `n_filter`, `tt`), bumpless in `pid`
+    /// mode; returns the PID settings in force. Refused gains change nothing.
+    fn set_pid_gains<'py>(
+        &mut self,
+        py: Python<'py>,
+        gains_json: &str,
+    ) -> Result<Bound<'py, PyAny>> {
+        retune(py, &mut self.inner, gains_json)
+    }
+
+    /// The PID settings in force, as a dict.
+    fn pid_settings<'py>(&self, py: Python<'py>) -> Result<Bound<'py, PyAny>> {
+        pid_dict(py, &self.inner.settings().pid)
     }
 
     /// The whole controller state as JSON; `restore` continues bit for bit.
@@ -292,6 +322,21 @@ impl PyControllerBank {
         let c = build(model_json, settings_json, preset)?;
         *self.get_mut(i)? = c;
         Ok(())
+    }
+
+    /// New PID gains for actuator `i` (see `Controller.set_pid_gains`); the settings in force.
+    fn set_pid_gains<'py>(
+        &mut self,
+        py: Python<'py>,
+        i: usize,
+        gains_json: &str,
+    ) -> Result<Bound<'py, PyAny>> {
+        retune(py, self.get_mut(i)?, gains_json)
+    }
+
+    /// The PID settings in force for actuator `i`, as a dict.
+    fn pid_settings<'py>(&self, py: Python<'py>, i: usize) -> Result<Bound<'py, PyAny>> {
+        pid_dict(py, &self.get(i)?.settings().pid)
     }
 
     /// Snapshot of actuator `i` (JSON).

@@ -133,6 +133,12 @@ class ControlLoop:
         self.expected = np.full(len(names), np.nan)
         self.limits = [limits(a, self.stale_after_s) for a in actuators]
         self.modes = [self.bank.mode(i) for i in range(len(names))]
+        #: Each actuator's PID settings in force (`set_pid_gains` changes them live), and the
+        #: loop time they were last changed at by a request (None: the config's).
+        self.pid = [self.bank.pid_settings(i) for i in range(len(names))]
+        self.pid_changed_t: list[float | None] = [None] * len(names)
+        #: Periods the controllers have stepped (a change between periods names the next one).
+        self.periods = 0
         self.state = {n: ActuatorState(n) for n in names}
         self.t0: float | None = None
         self.t_last = 0.0
@@ -206,6 +212,15 @@ class ControlLoop:
         """An actuator's mode."""
         return self.modes[self.index[name]]
 
+    def set_pid_gains(self, name: str, gains: Mapping[str, float]) -> dict[str, float]:
+        """New PID gains for an actuator (any of `kp`, `ti`, `td`, `n_filter`, `tt`), in force
+        from the next period, bumpless in `pid` mode (the core's `set_pid_gains`); returns the
+        PID settings now in force. Gains the core refuses raise its error and change nothing."""
+        i = self.index[name]
+        self.pid[i] = self.bank.set_pid_gains(i, json.dumps(dict(gains)))
+        self.pid_changed_t[i] = self.t_last
+        return dict(self.pid[i])
+
     def idle(self, name: str) -> bool:
         """Whether the actuator has no reference in its mode (and so sits at zero current)."""
         st = self.state[name]
@@ -230,6 +245,8 @@ class ControlLoop:
             self.bank.replace(i, spec.model_json, spec.settings_json, spec.preset)
             self.bank.reset(i, t_est if math.isfinite(t_est) else None)
             self.bank.set_mode(i, self.modes[i])
+            self.pid[i] = self.bank.pid_settings(i)
+            self.pid_changed_t[i] = None
         self.specs[i] = spec
         self.limits[i] = lim
         kept = self.verify[i]
@@ -470,6 +487,7 @@ class ControlLoop:
             for i, pv in enumerate(previews):
                 preview[i, : len(pv)] = pv
         out = self.bank.step(strain, setp, res, valid, open_loop, preview)
+        self.periods += 1
         commands = {nm: float(out["command_a"][i]) for i, nm in enumerate(self.names)}
         for i, check in enumerate(self.verify):
             if check is not None:

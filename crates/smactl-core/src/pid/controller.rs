@@ -86,6 +86,24 @@ impl Pid {
         true
     }
 
+    /// New settings (gains) while running, bumplessly: the integrator is set as by
+    /// [`Pid::bumpless`] for `u_now`, `setpoint` and `y`, so the next step with them outputs
+    /// `u_now` and goes on with the new gains from there. Invalid settings are refused and
+    /// change nothing; non-finite `u_now`, `setpoint` or `y` (nothing applied yet) leave the
+    /// state reset.
+    pub fn retune(
+        &mut self,
+        settings: PidSettings,
+        u_now: f64,
+        setpoint: f64,
+        y: f64,
+    ) -> Result<(), Error> {
+        settings.validate()?;
+        self.settings = settings;
+        self.bumpless(u_now, setpoint, y, 0.0);
+        Ok(())
+    }
+
     /// One sample: measurement `y`, `setpoint`, feedforward current `ff` (0 when unused).
     pub fn step(&mut self, setpoint: f64, y: f64, ff: f64) -> PidOutput {
         let s = self.settings;

@@ -24,7 +24,52 @@ pub struct PidSettings {
     pub u_max: f64,
 }
 
+/// The gains a running PID can be given (`smactl pid`): the settings' own terms, each left as
+/// it is when `None`. The period and the current bounds are the controller's, not the PID's, so
+/// they are not here. JSON form: any subset of the keys; unknown keys are errors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidGains {
+    /// Proportional gain Kc, A per unit strain.
+    #[serde(default)]
+    pub kp: Option<f64>,
+    /// Integral time Ti, s.
+    #[serde(default)]
+    pub ti: Option<f64>,
+    /// Derivative time Td, s.
+    #[serde(default)]
+    pub td: Option<f64>,
+    /// Derivative filter ratio (`tf = td / n_filter`).
+    #[serde(default)]
+    pub n_filter: Option<f64>,
+    /// Back-calculation tracking time Tt, s.
+    #[serde(default)]
+    pub tt: Option<f64>,
+}
+
+impl PidGains {
+    /// Parses the JSON object form; the error names an unknown key or a value of the wrong type.
+    pub fn from_json(text: &str) -> Result<Self, Error> {
+        serde_json::from_str(text).map_err(|e| Error::InvalidInput(format!("pid gains: {e}")))
+    }
+}
+
 impl PidSettings {
+    /// These settings with `gains` in place of their own terms, validated: the error names the
+    /// field and the value (`pid.ti must be finite and > 0, got -1`), and nothing changes.
+    pub fn with_gains(&self, gains: &PidGains) -> Result<Self, Error> {
+        let s = Self {
+            kp: gains.kp.unwrap_or(self.kp),
+            ti: gains.ti.unwrap_or(self.ti),
+            td: gains.td.unwrap_or(self.td),
+            n_filter: gains.n_filter.unwrap_or(self.n_filter),
+            tt: gains.tt.unwrap_or(self.tt),
+            ..*self
+        };
+        s.validate()?;
+        Ok(s)
+    }
+
     /// IMC-PID for a first-order plus dead time plant (see the module docs):
     /// `theta_e = dead_time + ts / 2`, `tau_c = max(theta_e, ts)`,
     /// `Kc = (tau + theta_e / 2) / (gain (tau_c + theta_e / 2))`, `Ti = tau + theta_e / 2`,

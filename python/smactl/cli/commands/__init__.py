@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "set": ("client", "hold a strain setpoint (or an open-loop current)"),
     "traj": ("client", "follow a reference trajectory (step, sine, ramp, file)"),
     "mode": ("client", "switch an actuator's controller (mpc, pid, open-loop)"),
+    "pid": ("client", "change an actuator's PID gains live, bumplessly (or show them)"),
     "status": ("client", "show the running daemon's status"),
     "stop": ("client", "put actuators in their safe state (and optionally stop the daemon)"),
     "clear": ("client", "clear an actuator's latched fault, once its cause is gone"),

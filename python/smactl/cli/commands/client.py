@@ -1,4 +1,4 @@
-"""The daemon's clients: `smactl set`, `traj`, `mode`, `status`, `stop` and `clear` (SPEC
+"""The daemon's clients: `smactl set`, `traj`, `mode`, `pid`, `status`, `stop` and `clear` (SPEC
 section 5; the socket protocol is docs/protocol.md).
 
 They start in a fraction of a second: this module imports neither NumPy nor pydantic (nor
@@ -21,7 +21,12 @@ from smactl.cli.commands.common import ExitCode, fail, finite_argument
 from smactl.config.modes import MODES
 from smactl.config.paths import default_socket_path
 from smactl.loop.control.client import ControlClient
-from smactl.loop.control.protocol import MAX_REQUEST_BYTES, ControlError, RefusedError
+from smactl.loop.control.protocol import (
+    MAX_REQUEST_BYTES,
+    PID_GAINS,
+    ControlError,
+    RefusedError,
+)
 from smactl.loop.trajectory.shapes import Table, TrajectoryError, read_csv_file
 
 _EPILOG_UNITS = "Strain is a fraction (0.02 = 2 %; '2%%' is accepted too); currents in amperes."
@@ -156,6 +161,40 @@ def _mode(args: argparse.Namespace) -> int:
     return _print_queued(result, f"mode {args.mode}")
 
 
+#: Each PID gain's unit, as `smactl pid` and `status` print it.
+_PID_UNITS = {"kp": " A/strain", "ti": " s", "td": " s", "n_filter": "", "tt": " s"}
+
+
+def format_pid(pid: dict[str, Any]) -> str:
+    """An actuator's PID gains from `status` in one line, and where they come from."""
+    terms = ", ".join(f"{k} {_fmt(pid.get(k), 'g', _PID_UNITS[k])}" for k in PID_GAINS)
+    changed = pid.get("changed_t")
+    return terms + (" (the config's)" if changed is None else f" (set at t = {changed:.1f} s)")
+
+
+def _pid(args: argparse.Namespace) -> int:
+    """Sends the gains given; without any, prints the gains in force (from `status`)."""
+    gains = {k: getattr(args, k) for k in PID_GAINS if getattr(args, k) is not None}
+    if gains:
+        result = _request(args, "pid", actuator=args.actuator, **gains)
+        given = ", ".join(f"{k} {v:g}" for k, v in gains.items())
+        return _print_queued(result, f"pid {given}")
+    st = _request(args, "status").get("status")
+    if st is None:
+        fail("the daemon has not completed a period yet", ExitCode.UNREACHABLE)
+    acts = st["actuators"]
+    if args.actuator is not None and args.actuator not in acts:
+        fail(
+            f"refused: actuator: unknown actuator {args.actuator!r} (configured: "
+            f"{', '.join(acts)})",
+            ExitCode.REFUSED,
+        )
+    for name, a in acts.items():
+        if args.actuator in (None, name):
+            print(f"{name}: {format_pid(a['pid'])}")
+    return 0
+
+
 def _stop(args: argparse.Namespace) -> int:
     result = _request(args, "stop", actuator=args.actuator, exit=args.exit or None)
     return _print_queued(result, "stop" + (" and exit" if args.exit else ""))
@@ -238,6 +277,9 @@ def format_status(result: dict[str, Any]) -> str:
             f"T {_fmt(a['temperature_c'], '.1f', ' C')}  "
             f"command {_fmt(a['command_a'], '.3f', ' A')}{fault}"
         )
+        pid = a.get("pid")
+        if pid and (a["mode"] == "pid" or pid.get("changed_t") is not None):
+            lines.append(f"    pid: {format_pid(pid)}")
     loop = st["loop"]
     late = loop.get("lateness_us") or {}
     step = loop.get("step_us") or {}
@@ -321,7 +363,7 @@ def _show_status(args: argparse.Namespace, result: dict[str, Any]) -> None:
 
 
 def register(sub: Any) -> None:
-    """Adds set, traj, mode, status, stop and clear."""
+    """Adds set, traj, mode, pid, status, stop and clear."""
     fmt = argparse.RawDescriptionHelpFormatter
 
     p = add_command(
@@ -430,6 +472,33 @@ def register(sub: Any) -> None:
     p.add_argument("mode", choices=MODES)
     _client_options(p)
     p.set_defaults(func=_mode)
+
+    p = add_command(
+        sub,
+        "pid",
+        formatter_class=fmt,
+        description="Change the PID gains of an actuator of the running daemon, live: validated "
+        "like every request (a refused gain changes nothing, exit code 4), applied at the next "
+        "period, bumplessly (in pid mode the output goes on from the current applied now; in "
+        "the other modes they are the gains the PID is switched in with), logged on /commands "
+        "and /events, shown by `status`. Gains not given are kept. Without a gain, prints the "
+        "gains in force. A config reload that rebuilds the actuator's controller takes the "
+        "config's gains again.",
+        epilog="Gains (the config's [actuator.pid] keys): kp in A (or the actuator's input "
+        "unit) per unit strain, negative for a wire that contracts when hot; ti > 0, td >= 0, "
+        "tt > 0 in seconds; n_filter > 0 (the derivative filter, tf = td / n_filter).\n"
+        "Examples: smactl pid --kp -20 --ti 4; smactl pid -a wire1 --td 0; smactl pid",
+    )
+    for key, what in (
+        ("kp", "proportional gain"),
+        ("ti", "integral time, s"),
+        ("td", "derivative time, s (0: a PI)"),
+        ("n_filter", "derivative filter ratio"),
+        ("tt", "anti-windup tracking time, s"),
+    ):
+        p.add_argument(f"--{key.replace('_', '-')}", dest=key, type=_number, metavar="X", help=what)
+    _client_options(p)
+    p.set_defaults(func=_pid)
 
     p = add_command(
         sub,

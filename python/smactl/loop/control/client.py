@@ -160,6 +160,10 @@ class ControlClient:
         """`smactl mode mpc|pid|open-loop`."""
         return self.request("mode", actuator=actuator, mode=mode)
 
+    def pid(self, actuator: str | None = None, **gains: float) -> dict[str, Any]:
+        """`smactl pid --kp ...`: new PID gains (any of kp, ti, td, n_filter, tt), live."""
+        return self.request("pid", actuator=actuator, **gains)
+
     def status(self) -> dict[str, Any]:
         """`smactl status`: the loop's last snapshot and the server's counters."""
         return self.request("status")

@@ -44,6 +44,17 @@ class ModeCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class PidCommand:
+    """New PID gains for the actuator (any of `PID_GAINS`; the others kept), in force from the
+    period the loop applies them at, bumplessly."""
+
+    actuator: str
+    gains: dict[str, float]
+    id: int | str | None = None
+    received: float = field(default_factory=time.monotonic)
+
+
+@dataclass(frozen=True, slots=True)
 class StopCommand:
     """Safe state (zero current, reference cleared) for one actuator or, `actuator=None`, all;
     `exit`: then shut the daemon down as on SIGTERM."""
@@ -74,7 +85,9 @@ class ReloadCommand:
     received: float = field(default_factory=time.monotonic)
 
 
-Command = SetCommand | TrajCommand | ModeCommand | StopCommand | ReloadCommand | ClearCommand
+Command = (
+    SetCommand | TrajCommand | ModeCommand | PidCommand | StopCommand | ReloadCommand | ClearCommand
+)
 
 
 @dataclass(frozen=True, slots=True)

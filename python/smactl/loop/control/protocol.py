@@ -34,7 +34,10 @@ MAX_NESTING = 16
 #: Longest integer in a request, in digits (Python refuses to parse more than 4300).
 MAX_INT_DIGITS = 100
 #: Every `cmd` the server knows.
-COMMANDS = ("set", "traj", "mode", "status", "stop", "reload", "clear")
+COMMANDS = ("set", "traj", "mode", "pid", "status", "stop", "reload", "clear")
+#: The PID gains a `pid` request may change (the settings' own terms; the period and the
+#: current bounds are the controller's).
+PID_GAINS = ("kp", "ti", "td", "n_filter", "tt")
 #: Longest `reason` of a `clear` (characters).
 MAX_REASON_CHARS = 256
 

@@ -1,6 +1,7 @@
 """What a request means: its schema (pydantic, strict: unknown keys and non-finite numbers
 refused) and its check against the config (a known actuator, a setpoint or trajectory inside
-the configured range, a known mode), giving the `Command` the loop applies."""
+the configured range, a known mode, PID gains the core's PID settings accept), giving the
+`Command` the loop applies."""
 
 from __future__ import annotations
 
@@ -9,18 +10,20 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
 
+from smactl import _core
 from smactl.config.modes import MODES
 from smactl.config.schema import Config
 from smactl.loop.control.commands import (
     ClearCommand,
     Command,
     ModeCommand,
+    PidCommand,
     ReloadCommand,
     SetCommand,
     StopCommand,
     TrajCommand,
 )
-from smactl.loop.control.protocol import COMMANDS, MAX_REASON_CHARS, RefusalError
+from smactl.loop.control.protocol import COMMANDS, MAX_REASON_CHARS, PID_GAINS, RefusalError
 from smactl.loop.trajectory import TrajectoryError, parse_trajectory
 
 Num = Annotated[float, Strict()]
@@ -42,6 +45,15 @@ class _SetReq(_Req):
 class _ModeReq(_Req):
     cmd: Literal["mode"]
     mode: str
+
+
+class _PidReq(_Req):
+    cmd: Literal["pid"]
+    kp: Num | None = None
+    ti: Num | None = None
+    td: Num | None = None
+    n_filter: Num | None = None
+    tt: Num | None = None
 
 
 class _StopReq(_Req):
@@ -143,6 +155,8 @@ class RequestValidator:
             if r.mode not in MODES:
                 raise RefusalError(f"mode: unknown mode {r.mode!r} (known: {', '.join(MODES)})")
             return ModeCommand(act.name, r.mode, r.id)
+        if cmd == "pid":
+            return self._pid(obj)
         if cmd == "clear":
             r = _validate(_ClearReq, obj)
             return ClearCommand(self._actuator(r.actuator).name, r.reason, uid, r.id)
@@ -152,6 +166,22 @@ class RequestValidator:
             return StopCommand(name, r.exit, r.id)
         r = _validate(_BareReq, obj)
         return ReloadCommand(r.id) if cmd == "reload" else None
+
+    def _pid(self, obj: Mapping[str, Any]) -> PidCommand:
+        """New PID gains: at least one, each one the core's PID settings accept (checked by
+        the core itself: its message names the gain and the value). Each gain's check does not
+        depend on the others', so checking them over the defaults checks them over whatever
+        gains the loop runs by then."""
+        r = _validate(_PidReq, obj)
+        act = self._actuator(r.actuator)
+        gains = {k: float(v) for k in PID_GAINS if (v := getattr(r, k)) is not None}
+        if not gains:
+            raise RefusalError(f"pid: give at least one gain ({', '.join(PID_GAINS)})")
+        try:
+            _core.Pid(dict(gains))
+        except _core.SmactlError as err:
+            raise RefusalError(str(err).removeprefix("invalid input: ")) from err
+        return PidCommand(act.name, gains, r.id)
 
     def _traj(self, obj: Mapping[str, Any]) -> TrajCommand:
         common = {k: obj[k] for k in ("id", "actuator", "quantity") if k in obj}

@@ -1,6 +1,6 @@
 """Command application: what the control socket accepted, applied to the loop between two
-periods (set, traj, mode, stop, reload), and the trajectories being followed, evaluated every
-period at `t - t_start`.
+periods (set, traj, mode, pid, stop, reload, clear), and the trajectories being followed,
+evaluated every period at `t - t_start`.
 
 Requests were validated against the config on the socket's thread; a reload may have narrowed a
 range since, so a set or traj is checked again here and dropped with an event if it no longer
@@ -14,8 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from smactl import _core
 from smactl.config.schema import ActuatorConfig, Config
 from smactl.loop.control import commands as cmds
+from smactl.loop.control.protocol import PID_GAINS
 from smactl.loop.trajectory import Trajectory
 from smactl.runner import ControlLoop
 
@@ -99,6 +101,8 @@ class Commands:
             before = loop.mode(act.name)
             loop.set_mode(act.name, cmd.mode)
             loop.event("info", "mode_changed", f"mode {before} -> {cmd.mode}", act.name)
+        elif isinstance(cmd, cmds.PidCommand):
+            self._pid(cmd)
         elif isinstance(cmd, cmds.SetCommand):
             # Checked again: a reload may have narrowed the range since it was accepted.
             if cmd.strain is not None:
@@ -124,6 +128,32 @@ class Commands:
                 f"accepted, but the actuator is in its safe state ({loop.state[act.name].fault})",
                 act.name,
             )
+
+    def _pid(self, cmd: cmds.PidCommand) -> None:
+        """New PID gains from the next period on, bumplessly (`ControlLoop.set_pid_gains`); a
+        `pid_gains_changed` event gives the change, the gains now in force (`gains`) and the
+        period they apply from (`period`, the loop's count: `smactl replay` applies them
+        there)."""
+        loop, name = self.loop, cmd.actuator
+        before = loop.pid[loop.index[name]]
+        try:
+            after = loop.set_pid_gains(name, cmd.gains)
+        except _core.SmactlError as err:  # validated on the socket's thread: should not happen
+            loop.event("warning", "command_dropped", f"pid: {err}", name)
+            return
+        change = ", ".join(f"{k} {before[k]:g} -> {after[k]:g}" for k in cmd.gains)
+        loop.log(
+            "/events",
+            {
+                "t": loop.t_last,
+                "level": "info",
+                "code": "pid_gains_changed",
+                "message": f"pid gains {change} (bumpless, from the next period)",
+                "actuator": name,
+                "gains": {k: after[k] for k in PID_GAINS},
+                "period": loop.periods,
+            },
+        )
 
     def _clear(self, cmd: cmds.ClearCommand) -> None:
         """A person clears a latched fault: the loop decides (refused while the cause is

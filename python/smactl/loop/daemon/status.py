@@ -13,10 +13,12 @@ import math
 import os
 from typing import TYPE_CHECKING, Any
 
+from smactl.loop.control.protocol import PID_GAINS
 from smactl.runner.latch import Latch
 
 if TYPE_CHECKING:
     from smactl.loop.daemon.process import Daemon
+    from smactl.runner import ControlLoop
 
 #: A run of overruns whose work lasted this long (s) is unhealthy however few periods it took:
 #: one `read()` blocking for 200 ms is as bad as many short overruns.
@@ -85,8 +87,16 @@ def _actuators(d: Daemon) -> dict[str, Any]:
                 "cause": st.model_reset_cause or None,
             },
             "last_clear": d.commands.clears.get(name),
+            "pid": _pid(loop, name),
         }
     return acts
+
+
+def _pid(loop: ControlLoop, name: str) -> dict[str, Any]:
+    """The PID gains in force and when a `pid` request last changed them (`changed_t`, loop
+    time; None: the config's, also after a reload rebuilt the controller)."""
+    i = loop.index[name]
+    return {**{k: loop.pid[i][k] for k in PID_GAINS}, "changed_t": loop.pid_changed_t[i]}
 
 
 def _latch(latch: Latch | None, name: str) -> dict[str, Any] | None:
