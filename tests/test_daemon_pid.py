@@ -5,11 +5,15 @@ replayed afterwards (docs/protocol.md, `pid`)."""
 from __future__ import annotations
 
 import dataclasses
+import json
+
+import pyarrow.parquet as pq
 
 from daemon_helpers import DaemonProc, sim_actuator, thin_config
 from daemon_logs import events, only_log, validate_all
 from smactl.cli.commands.common import ExitCode
 from smactl.control import ControlClient
+from smactl.export import export_parquet
 from smactl.mcaplog import read_log
 from smactl.replay import open_log, replay
 
@@ -97,3 +101,13 @@ def test_pid_gains_change_live_are_logged_refused_and_replayed(tmp_path, sockdir
     kept = [e for e in run.events if e.get("code") != "pid_gains_changed"]
     blind = replay(dataclasses.replace(run, events=kept))
     assert blind.mismatch is not None and blind.mismatch.step >= period, blind.message()
+
+    # The daemon's log as tables (`smactl export`): the requests and the event, as logged.
+    tables = export_parquet([path], tmp_path / "tables").tables
+    rows = pq.read_table(tables["commands"][0]).to_pylist()
+    assert [r["reason"] for r in rows if r["cmd"] == "pid"] == [c["reason"] for c in pid_requests]
+    (ev,) = [
+        e for e in pq.read_table(tables["events"][0]).to_pylist() if e["code"] == change["code"]
+    ]
+    assert json.loads(ev["gains"]) == change["gains"] and ev["period"] == period
+    assert pq.read_table(tables["loop"][0]).num_rows == len(log.topic("/loop"))

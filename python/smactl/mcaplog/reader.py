@@ -34,6 +34,8 @@ class LogContents:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     attachments: dict[str, bytes] = field(default_factory=dict)
     schemas: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: Each topic's schema name (a key of `schemas`; "" for a channel without a schema).
+    topic_schemas: dict[str, str] = field(default_factory=dict)
     statistics: Statistics | None = None
     complete: bool = False
     error: str | None = None
@@ -64,16 +66,19 @@ def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
     out = LogContents(path=Path(path))
     channels: dict[int, Channel] = {}
     fields: dict[int, tuple[str, ...]] = {}
+    names: dict[int, str] = {}
     with open(path, "rb") as f:
         for rec in _records(f, out):
             if isinstance(rec, Schema):
                 schema = json.loads(rec.data) if rec.data else {}
                 out.schemas[rec.name] = schema
+                names[rec.id] = rec.name
                 fields[rec.id] = (
                     tuple(schema.get("properties", {})) if isinstance(schema, dict) else ()
                 )
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
+                out.topic_schemas.setdefault(rec.topic, names.get(rec.schema_id, ""))
             elif isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
                 if ch is None or (wanted is not None and ch.topic not in wanted):

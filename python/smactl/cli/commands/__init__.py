@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "import_data",
         "bring a bench's recordings (CSV, MAT, Parquet, MCAP) in as smactl logs",
     ),
+    "export": ("export", "export logs as Parquet tables, one per topic, for DuckDB or Polars"),
     "predict": (
         "predict",
         "predict a recorded run with a model: open loop, one step, N steps, persistence",
