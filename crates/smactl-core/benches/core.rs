@@ -136,7 +136,7 @@ fn bench_ekf(c: &mut Criterion) {
     c.bench_function("ekf/update_n2", |b| {
         b.iter(|| {
             k += 1;
-            let dy = if k % 2 == 0 { 4e-4 } else { -4e-4 };
+            let dy = if k.is_multiple_of(2) { 4e-4 } else { -4e-4 };
             anpm.update(black_box(&mem), black_box(80.0), black_box(y0 + dy))
         })
     });

@@ -316,7 +316,7 @@ impl ControllerSettings {
         }
         let held_ok = self
             .temperature_gain_held
-            .map_or(true, |g| g.is_finite() && g >= 0.0);
+            .is_none_or(|g| g.is_finite() && g >= 0.0);
         if self.temperature_gain < 0.0
             || !held_ok
             || self.temperature_slope_min <= 0.0

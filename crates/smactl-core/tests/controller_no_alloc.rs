@@ -44,7 +44,7 @@ fn sample(k: usize, y: f64) -> StepInput {
         preview: Preview::NONE,
         strain: y,
         setpoint: sp,
-        resistance_ohm: if k % 2 == 0 { f64::NAN } else { 2.0 },
+        resistance_ohm: if k.is_multiple_of(2) { f64::NAN } else { 2.0 },
         valid: true,
         open_loop_a: 0.3 + 0.15 * (k as f64 * 0.01).sin(),
     };

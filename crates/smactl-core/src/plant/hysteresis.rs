@@ -135,7 +135,7 @@ impl Hysteresis {
     /// austenite falling.
     #[inline]
     pub fn rising(&self) -> bool {
-        self.len % 2 == 0
+        self.len.is_multiple_of(2)
     }
 
     /// Number of stored extrema.

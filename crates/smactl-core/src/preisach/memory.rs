@@ -91,7 +91,7 @@ impl Memory {
     /// The branch the model is on now: the bottom's, flipped once per stored extremum.
     #[inline]
     pub fn branch(&self) -> Branch {
-        if self.len % 2 == 0 {
+        if self.len.is_multiple_of(2) {
             self.base
         } else {
             self.base.flip()

@@ -193,7 +193,7 @@ pub fn train_curve(t: &[f64], y: &[f64], settings: &TrainSettings) -> Result<Tra
         let r = rms_residual(&w, t, y);
         let r = if r.is_finite() { r } else { f64::INFINITY };
         start_rms.push(r);
-        if best.as_ref().map_or(true, |b| r < b.0) {
+        if best.as_ref().is_none_or(|b| r < b.0) {
             best = Some((r, w, v, iterations, k));
         }
     }
