@@ -16,8 +16,9 @@ import sys
 from collections.abc import Sequence
 
 from smactl import _core
+from smactl._lazy import missing_extra
 from smactl.cli.commands import COMMANDS
-from smactl.cli.commands.common import ExitCode
+from smactl.cli.commands.common import ExitCode, fail
 
 _EXIT_CODES = (
     "exit codes: " + ", ".join(f"{int(c)} {c.name.lower()}" for c in ExitCode) + " (docs/cli.md)"
@@ -54,15 +55,20 @@ def _command(argv: Sequence[str]) -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: parses arguments and runs the chosen command; returns the exit code."""
     args_in = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(args_in)
-    args = parser.parse_args(args_in)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return ExitCode.USAGE
     try:
+        parser = build_parser(args_in)
+        args = parser.parse_args(args_in)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return ExitCode.USAGE
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return ExitCode.INTERRUPTED
+    except ImportError as err:  # an optional package this command needs (the slim install)
+        hint = missing_extra(err)
+        if hint is None:
+            raise
+        fail(f"{_command(args_in) or 'smactl'}: {hint}", ExitCode.FAILED)
 
 
 if __name__ == "__main__":

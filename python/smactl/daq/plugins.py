@@ -21,6 +21,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from smactl._lazy import missing_extra
 from smactl.config.load import load_config
 from smactl.config.problems import ConfigError, Problem, from_validation
 from smactl.config.schema import Config
@@ -64,8 +65,10 @@ def resolve_backend(name: str) -> type:
         module = importlib.import_module(module_name)
     except Exception as err:  # any import-time failure of user code is reported, not raised
         what = f"built-in backend {name!r} is not available" if name in BUILTIN else name
+        hint = missing_extra(err) if isinstance(err, ImportError) else None
         raise PluginError(
             f"{what}: cannot import module {module_name!r}: {type(err).__name__}: {err}"
+            + (f" ({hint})" if hint else "")
         ) from err
     obj: Any = module
     for part in qualname.split("."):

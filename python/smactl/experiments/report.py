@@ -30,7 +30,6 @@ from typing import Any, cast
 import numpy as np
 
 from smactl import _core, analysis
-from smactl.experiments import plots
 from smactl.runlog import ActuatorData, RunData
 
 PathLike = str | os.PathLike[str]
@@ -654,6 +653,8 @@ def run_figures(
 ) -> list[ReportFigure]:
     """The closed-loop figures of one run (tracking, error, current, hysteresis, and the loop
     lateness if asked and logged), as `STEM-*.png` in `out_dir`."""
+    from smactl.experiments import plots  # the `plots` extra (matplotlib)
+
     a, title = run.actuator(actuator), title or stem
     ref, name = _reference(a), a.reference_key().replace("_", " ")
 
@@ -720,6 +721,8 @@ def _md_figures(figs: Sequence[ReportFigure]) -> str:
 
 
 def _identification_md(s: IdentificationSection, d: Path) -> str:
+    from smactl.experiments import plots  # the `plots` extra (matplotlib)
+
     model = s.model if s.model is not None else model_from_run(s.run)
     a = s.run.actuator(s.actuator)
     temps = _fit_temperatures(s.run, a)
@@ -759,6 +762,8 @@ def _identification_md(s: IdentificationSection, d: Path) -> str:
 
 
 def _prediction_window_figure(p: ActuatorData, w: Window, d: Path) -> ReportFigure:
+    from smactl.experiments import plots  # the `plots` extra (matplotlib)
+
     key = p.reference_key()
     path = plots.prediction(
         p.t,
@@ -774,6 +779,8 @@ def _prediction_window_figure(p: ActuatorData, w: Window, d: Path) -> ReportFigu
 
 
 def _prediction_run_figures(a: ActuatorData, d: Path) -> list[ReportFigure]:
+    from smactl.experiments import plots  # the `plots` extra (matplotlib)
+
     cur = plots.current(
         a.t,
         a.control["command_a"],

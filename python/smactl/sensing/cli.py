@@ -20,7 +20,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from smactl import _core
-from smactl.sensing import pipeline, report
+from smactl.sensing import pipeline
 from smactl.sensing.files import CalibrationFileError, load_calibration
 from smactl.sensing.logs import LogError, read_log
 
@@ -98,6 +98,8 @@ def gauge_factor_cmd(
         if m["kind"] != "sensing-gauge-factor":
             raise LogError(f"{args.log}: no /sensor/{log.sensor_id}/stretch topic")
         if args.plot:
+            from smactl.sensing import report  # the `plots` extra (matplotlib)
+
             report.figure_gauge_factor(m, Path(args.plot))
     except (LogError, ValueError, OSError) as e:
         return _fail(err, "gauge-factor", e)
@@ -121,6 +123,8 @@ def gauge_factor_cmd(
 
 def report_cmd(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
     """The metrics of one experiment's log (and its figure with --out), beside the thesis's."""
+    from smactl.sensing import report  # the `plots` extra (matplotlib)
+
     try:
         cal = load_calibration(args.calibration) if args.calibration else None
         log = read_log(args.log, args.id)

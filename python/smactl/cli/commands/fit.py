@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from smactl import _core
+from smactl._lazy import require
 from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 from smactl.cli.commands.identify import (
@@ -99,6 +100,7 @@ def register(sub: Any) -> None:
 
 def cmd_fit(args: argparse.Namespace) -> int:
     """Runs `smactl fit`."""
+    require("scipy", *(["matplotlib"] if args.plot is not None else []))
     from smactl.model import ModelError, save_model
 
     try:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from smactl import _core
+from smactl._lazy import require
 from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail, finite_argument, progress_bar
 from smactl.daq.base import DaqBackend
@@ -281,6 +282,7 @@ def _level(v: float | None) -> str:
 
 def cmd_identify(args: argparse.Namespace) -> int:
     """Runs `smactl identify`."""
+    require("scipy")  # the fit, after the protocol's minutes
     from smactl.config.problems import ConfigError
     from smactl.daq.base import DaqError
     from smactl.daq.plugins import PluginError

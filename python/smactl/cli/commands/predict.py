@@ -11,11 +11,14 @@ import json
 from pathlib import Path
 from typing import Any
 
+from smactl._lazy import require
 from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 
 
 def _predict(args: argparse.Namespace) -> int:
+    if not args.no_plot:
+        require("matplotlib")
     from smactl.experiments.plots import predictions
     from smactl.model import ModelError, load_model
     from smactl.model.predict import PredictError, predict, summary, write_log

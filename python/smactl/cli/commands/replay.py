@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from smactl._lazy import require
 from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail
 
@@ -55,6 +56,8 @@ def write_outputs(res: Any, out_dir: Path) -> Path:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    if args.out:
+        require("matplotlib")  # the plots, after the replay
     from smactl.replay import ReplayError, replay
 
     try:

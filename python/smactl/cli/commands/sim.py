@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from smactl import experiments
+from smactl._lazy import require
 from smactl.cli.commands import add_command
 from smactl.cli.commands.common import fail, progress_bar
 from smactl.daq.base import DaqError
@@ -129,6 +130,7 @@ def _print_figures(path: Path, controller: str, run_floor: Any) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
+    require("scipy", "matplotlib")  # the identification's fit, the report's figures
     from smactl.experiments.demo import run_demo, tqdm_progress
 
     res = run_demo(

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.optimize import isotonic_regression
 
 from smactl import _core
 from smactl.model.identify.data import IdentificationData, Marker
@@ -127,6 +126,8 @@ def monotone_strain(c: CurveData, direction: float) -> np.ndarray:
     the model the wrong way there, and the MPC, predicting that cooling first lowers the
     strain, can hold the wire in the dead band (measured on flexinol_90c_thin: sine RMS 0.012
     against 0.0008 once the curves are monotone, docs/identification.md)."""
+    from scipy.optimize import isotonic_regression  # the `identify` extra
+
     falling_t = c.temperature_c[-1] < c.temperature_c[0]
     increasing = (direction < 0) == falling_t
     return np.asarray(isotonic_regression(c.strain, increasing=increasing).x, dtype=float)

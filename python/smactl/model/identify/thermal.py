@@ -17,7 +17,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from smactl import _core
 from smactl.daq.base import DaqError
@@ -161,6 +160,8 @@ LATENT_SMOOTHING_S = 1.0
 
 def _smoothed(y: np.ndarray, ts: float) -> np.ndarray:
     """Zero-phase moving average of `y` over `LATENT_SMOOTHING_S`, gaps filled in time."""
+    from scipy.ndimage import uniform_filter1d  # the `identify` extra
+
     ok = np.isfinite(y)
     if not ok.any():
         return y

@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from smactl import _core
 from smactl.model.identify.errors import IdentifyError
@@ -89,6 +88,8 @@ def fit_thermal(
 
     def f(x: np.ndarray) -> np.ndarray:
         return _residuals(base, recs, dict(zip(free, map(float, x), strict=True)))
+
+    from scipy.optimize import least_squares  # the `identify` extra
 
     sol = least_squares(f, x0, bounds=(lo, hi), x_scale=scale, method="trf")
     values = dict(zip(free, map(float, sol.x), strict=True))
