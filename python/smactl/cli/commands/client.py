@@ -181,7 +181,7 @@ def _pid(args: argparse.Namespace) -> int:
         return _print_queued(result, f"pid {given}")
     st = _request(args, "status").get("status")
     if st is None:
-        fail("the daemon has not completed a period yet", ExitCode.UNREACHABLE)
+        fail("the daemon has not completed a period yet", ExitCode.FAILED)
     acts = st["actuators"]
     if args.actuator is not None and args.actuator not in acts:
         fail(
