@@ -6,6 +6,7 @@ import argparse
 import importlib
 import json
 import pkgutil
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,8 +26,8 @@ COMMANDS = list(TABLE)
 def test_help_lists_every_command():
     out = smactl("--help")
     assert out.returncode == 0
-    for c in COMMANDS:
-        assert f"    {c} " in out.stdout, c
+    for c in COMMANDS:  # a long name has its help on the next line
+        assert re.search(rf"^    {c}(\s|$)", out.stdout, re.M), c
     for code in ExitCode:  # and what each exit code means
         assert f"{int(code)} {code.name.lower()}" in out.stdout, code
 

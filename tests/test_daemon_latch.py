@@ -79,9 +79,12 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
         saved = json.loads((tmp_path / "state" / "latches.json").read_text())
         assert saved["latches"]["wire1"]["code"] == "sensor_stale"
         d.proc.send_signal(signal.SIGKILL)  # a crash: the latch must not be forgotten
-        d.proc.communicate()
+        _, journal = d.proc.communicate()
     finally:
         d.kill()
+    # The journal (stderr under systemd): a line per fault and per accepted command.
+    assert "smactl: fault sensor_stale on wire1: safe state (zero current)" in journal, journal
+    assert journal.count("smactl: command clear: ") == 2, journal
     d = DaemonProc(cfg, sock)
     try:
         d.wait_ready()
@@ -97,6 +100,8 @@ def test_a_fault_latches_survives_a_kill_and_is_cleared_by_a_person(
         assert d.stop() == 0
     finally:
         d.kill()
+    assert 'smactl: command set: {"cmd": "set"' in d.stderr, d.stderr
+    assert "command status" not in d.stderr  # queries are not journaled
     first, second = sorted((tmp_path / "logs").glob("*.mcap"))
     events = read_log(second).topic("/events")
     assert any(e["code"] == "latch_restored" for e in events)

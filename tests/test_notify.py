@@ -1,6 +1,5 @@
-"""systemd notify protocol against real datagram sockets; the shipped unit file."""
+"""systemd notify protocol against real datagram sockets (the unit file: test_systemd_unit.py)."""
 
-import configparser
 import os
 import shutil
 import socket
@@ -114,29 +113,3 @@ def test_a_child_process_notifies_through_the_environment(receiver):
     env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "500000"}
     subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=30)
     assert [recv(sock) for _ in range(3)] == ["READY=1\nSTATUS=up", "WATCHDOG=1", "STOPPING=1"]
-
-
-def test_unit_file():
-    unit = configparser.ConfigParser(interpolation=None, strict=True)
-    unit.optionxform = str  # systemd keys are case-sensitive
-    unit.read_string(UNIT.read_text())
-    s = unit["Service"]
-    assert s["Type"] == "notify"
-    assert float(s["WatchdogSec"]) > 0
-    assert s["ExecReload"] == "/bin/kill -HUP $MAINPID"
-    assert s["RuntimeDirectory"] == "smactl" and s["RuntimeDirectoryMode"] == "0750"
-    assert s["ExecStart"].split()[1:3] == ["run", "--config"]
-    assert unit["Install"]["WantedBy"] == "multi-user.target"
-
-
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
-def test_unit_file_verifies(tmp_path):
-    # systemd-analyze checks that ExecStart's program exists: point it at this Python.
-    text = UNIT.read_text().replace("/usr/local/bin/smactl", sys.executable)
-    unit = tmp_path / "smactl.service"
-    unit.write_text(text)
-    res = subprocess.run(
-        ["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60
-    )
-    assert res.returncode == 0, res.stderr
-    assert "smactl.service" not in res.stderr, res.stderr  # no warnings about our unit

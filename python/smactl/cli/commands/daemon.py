@@ -39,11 +39,21 @@ def _config_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _systemd_unit(args: argparse.Namespace) -> int:
+    from smactl.loop.daemon.unit import render
+
+    config = args.config.expanduser().absolute()
+    if not config.is_file():
+        print(f"smactl: note: {config} does not exist yet", file=sys.stderr)
+    print(render(config, command=args.exec, user=args.user), end="")
+    return 0
+
+
 # -- registration -----------------------------------------------------------------------------
 
 
 def register(sub: Any) -> None:
-    """Adds run and config."""
+    """Adds run, config and systemd-unit."""
     fmt = argparse.RawDescriptionHelpFormatter
 
     p = add_command(
@@ -83,3 +93,32 @@ def register(sub: Any) -> None:
     )
     c.add_argument("file", type=Path, metavar="FILE")
     c.set_defaults(func=_config_check)
+
+    p = add_command(
+        sub,
+        "systemd-unit",
+        formatter_class=fmt,
+        description="Print a systemd unit that runs `smactl run` from this install (its "
+        "ExecStart is this environment's smactl, so a virtual environment works), with the "
+        "socket, state (latched faults) and log directories, real-time limits, and hardened "
+        "to a `systemd-analyze security` exposure under 3.0 while SocketCAN, V4L2 cameras, "
+        "USB serial drivers and the loopback live view still work. The install commands are "
+        "in its header.",
+        epilog="Example: smactl systemd-unit --config /etc/smactl/smactl.toml "
+        "> /etc/systemd/system/smactl.service",
+    )
+    p.add_argument(
+        "--config",
+        "-c",
+        type=Path,
+        default=Path("/etc/smactl/smactl.toml"),
+        metavar="FILE",
+        help="the config the service runs (default /etc/smactl/smactl.toml)",
+    )
+    p.add_argument("--user", default="smactl", help="the service's user and group (smactl)")
+    p.add_argument(
+        "--exec",
+        metavar="COMMAND",
+        help="the command that starts smactl (default: this install's, absolute)",
+    )
+    p.set_defaults(func=_systemd_unit)

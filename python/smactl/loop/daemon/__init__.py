@@ -15,6 +15,8 @@ paces it and wires it to the rest, one module a part:
 - `reload`: SIGHUP / `reload`: read and checked on a helper thread, applied between periods.
 - `status`: the `smactl status` snapshot, systemd's `STATUS=` line, health and the watchdog.
 - `stats`: the loop's timing counters and percentiles.
+- `journal`: one journal (stderr) line per accepted command and per fault, rate-limited.
+- `unit`: the systemd unit of this install (`smactl systemd-unit`), hardened.
 
 Controller settings from the config: `[actuator.mpc]`, `[actuator.ekf]`, `[actuator.pid]` are
 patches of the core's `ControllerSettings` (`smactl._core.controller_settings`), with two keys of

@@ -39,6 +39,7 @@ from smactl.daq.plugins import PluginError, create_backend
 from smactl.loop.control import ControlError, ControlServer, RequestRecord
 from smactl.loop.daemon import latches
 from smactl.loop.daemon.commands import Commands
+from smactl.loop.daemon.journal import Journal
 from smactl.loop.daemon.prepare import (
     PreparedActuator,
     PreparedSensor,
@@ -51,7 +52,7 @@ from smactl.loop.daemon.status import Health, status, status_line
 from smactl.loop.notify import Notifier
 from smactl.mcaplog import McapLogger, run_log_path, run_metadata
 from smactl.mcaplog.private import make_dirs
-from smactl.runner import FAULT_CODES, ControlLoop
+from smactl.runner import FAULT_CODES, ControlLoop, LogFn
 from smactl.runner.latch import Latch
 from smactl.sensing.channel import SensorChannel
 
@@ -90,6 +91,7 @@ class Daemon:
         self.path = Path(config_path)
         self.env = env
         self.say = out or (lambda line: print(f"smactl: {line}", file=sys.stderr, flush=True))
+        self.journal = Journal(self.say)
         self.install_signals = install_signals
         self.notify = Notifier(env)
         self.config: Config | None = None
@@ -260,7 +262,7 @@ class Daemon:
             backend,
             [p.spec for p in prepared],
             config.daemon.period_s,
-            log=self.log.log,
+            log=self._journaled(self.log.log),
             clock=time.monotonic,
             latching=True,
             self_clearing=self_clearing,
@@ -326,10 +328,21 @@ class Daemon:
         return status_line(self)
 
     def _on_request(self, record: RequestRecord) -> None:
-        # On the socket's thread: one deque append.
+        # On the socket's thread: one deque append, and the journal's line.
         log = self.log
         if log is not None:
             log.log("/commands", record.to_log(time.monotonic() - self.t0))
+        self.journal.command(record)
+
+    def _journaled(self, log: Callable[[str, Mapping[str, Any]], object]) -> LogFn:
+        """The loop's log, with a journal line for each fault event."""
+
+        def out(topic: str, msg: Mapping[str, Any]) -> object:
+            if topic == "/events":
+                self.journal.event(msg)
+            return log(topic, msg)
+
+        return out
 
     # -- the loop ----------------------------------------------------------------------------
 
