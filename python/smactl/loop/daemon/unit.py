@@ -66,7 +66,7 @@ StateDirectory=smactl
 StateDirectoryMode=0750
 LogsDirectory=smactl
 LogsDirectoryMode=0750
-# Real time without a capability: [daemon] SCHED_FIFO priorities up to 90, memory locked.
+# Real time without a capability: SCHED_FIFO up to priority 90 and locked memory allowed.
 LimitRTPRIO=90
 LimitMEMLOCK=infinity
 Nice=-5
