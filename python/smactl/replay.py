@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -39,13 +38,13 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-from tqdm import tqdm
 
 from smactl import _core, record
 from smactl.config.modes import MODES
 from smactl.config.settings import merge
 from smactl.experiments.report import figures_json
 from smactl.model import ModelError, parse_model
+from smactl.progress import Phase
 from smactl.runlog import ActuatorData, RunData, RunLogError
 
 PathLike = str | Path
@@ -373,7 +372,7 @@ def _same(recorded: np.ndarray, replayed: np.ndarray) -> np.ndarray:
 
 
 def _replay_actuator(
-    name: str, a: ActuatorData, setup: _Setup, bar: tqdm[Any]
+    name: str, a: ActuatorData, setup: _Setup, bar: Phase
 ) -> tuple[ActuatorReplay, ActuatorData]:
     s, c = a.state, a.control
     n = len(a)
@@ -424,8 +423,8 @@ def _replay_actuator(
         for col, key in zip(cols, keys, strict=True):
             col[k] = o[key]
         if k % 1024 == 1023:
-            bar.update(1024)
-    bar.update(stop % 1024)
+            bar.advance(1024)
+    bar.advance(stop % 1024)
     rows = np.zeros(n, dtype=bool)
     rows[:stop] = has_control[:stop]
     bad = np.zeros(n, dtype=bool)
@@ -499,16 +498,7 @@ def replay(
     t0 = time.perf_counter()
     results: dict[str, ActuatorReplay] = {}
     replayed: dict[str, ActuatorData] = {}
-    with tqdm(
-        total=total,
-        unit="step",
-        unit_scale=True,
-        desc="replay",
-        file=sys.stderr,
-        disable=not progress,
-        leave=False,
-        mininterval=0.5,
-    ) as bar:
+    with Phase("replay", total, "step", enabled=progress) as bar:
         for name, a in run.actuators.items():
             try:
                 results[name], replayed[name] = _replay_actuator(name, a, setups[name], bar)

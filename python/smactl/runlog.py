@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,10 +27,10 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Statistics
 from mcap.stream_reader import StreamReader
-from tqdm import tqdm
 
 from smactl import record
 from smactl.mcaplog import decode_message
+from smactl.progress import Phase
 
 #: The first (and last) eight bytes of every MCAP file.
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -385,16 +384,8 @@ def _has_footer(f: IO[bytes], size: int) -> bool:
     return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
-def _bar(progress: bool, total: int | None, unit: str, desc: str) -> tqdm[Any]:
-    return tqdm(
-        total=total,
-        unit=unit,
-        unit_scale=True,
-        desc=desc,
-        file=sys.stderr,
-        disable=not progress,
-        leave=False,
-    )
+def _bar(progress: bool, total: int | None, unit: str, desc: str) -> Phase:
+    return Phase(desc, total, unit, enabled=progress)
 
 
 def _read_indexed(f: IO[bytes], p: Path, size: int, progress: bool) -> _Scan | None:
@@ -412,7 +403,7 @@ def _read_indexed(f: IO[bytes], p: Path, size: int, progress: bool) -> _Scan | N
         with _bar(progress, scan.expected, "msg", p.name) as bar:
             for _, channel, message in reader.iter_messages(log_time_order=False):
                 scan.add(channel.topic, message.data)
-                bar.update(1)
+                bar.advance(1)
         scan.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         scan.attachments = {a.name: bytes(a.data) for a in reader.iter_attachments()}
     except Exception:  # a damaged index or chunk
@@ -453,7 +444,7 @@ def _read_linear(f: IO[bytes], p: Path, size: int, progress: bool) -> _Scan:
                 elif isinstance(rec, Footer):
                     footer = True
                 if i % 1024 == 0:
-                    bar.update(f.tell() - done)
+                    bar.advance(f.tell() - done)
                     done = f.tell()
         except Exception as err:  # the cut or the damage: keep what came before it
             error = f"{type(err).__name__}: {err}" if str(err) else type(err).__name__

@@ -6,9 +6,7 @@ report whose every number is computed from the logs (SPEC section 9).
 from __future__ import annotations
 
 import json
-import sys
 import time
-from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -26,9 +24,8 @@ from smactl.experiments.report import (
     write_report,
 )
 from smactl.model import identify, save_model
+from smactl.progress import Phases as Progress
 from smactl.runlog import RunData
-
-Progress = Callable[[str, int, int], None]
 
 
 @dataclass
@@ -199,22 +196,3 @@ def _sensing_md(m: dict[str, Any]) -> str:
     figs = {k: f"sensing/{v}" for k, v in m.get("figures", {}).items()}
     text = sensing_report.markdown(m.get("summary", {}), figs)
     return text.rstrip() + "\n\nThe campaign's logs and `sensing-report.md` are in `sensing/`."
-
-
-def tqdm_progress() -> Progress:
-    """A progress callback with one tqdm bar per part, on stderr."""
-    from tqdm import tqdm
-
-    bars: dict[str, Any] = {}
-
-    def update(label: str, done: int, total: int) -> None:
-        bar = bars.get(label)
-        if bar is None:
-            bar = bars[label] = tqdm(
-                total=total, desc=label, unit="step", file=sys.stderr, mininterval=0.5, leave=False
-            )
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
-
-    return update

@@ -261,12 +261,7 @@ def _validate(args: argparse.Namespace) -> int:
             seed=args.seed,
         )
         boards, bar1 = progress_bar(stage.views, "rendering boards", not args.quiet)
-        frames_cb, bar2 = progress_bar(1, "stage frames", not args.quiet)
-
-        def frames_progress(done: int, total: int) -> None:
-            bar2.total = total
-            frames_cb(done, total)
-
+        frames_progress, bar2 = progress_bar(1, "stage frames", not args.quiet)
         try:
             result = synthetic_stage(stage, frames_progress, boards)
         finally:

@@ -57,20 +57,8 @@ def finite_argument(
 def progress_bar(
     total: int, desc: str, enabled: bool = True, unit: str = "step"
 ) -> tuple[Callable[[int, int], None], Any]:
-    """A `progress(done, total)` callback backed by a tqdm bar on stderr, and the bar (close it)."""
-    from tqdm import tqdm  # here: the daemon's clients start without it
+    """A `progress(done, total)` callback for one phase and the phase (close it): a bar on a
+    terminal, else one line when it ends (`smactl.progress`)."""
+    from smactl.progress import steps
 
-    bar = tqdm(
-        total=total,
-        desc=desc,
-        unit=unit,
-        disable=not enabled,
-        file=sys.stderr,
-        mininterval=0.5,
-        leave=False,
-    )
-
-    def update(done: int, _total: int) -> None:
-        bar.update(done - bar.n)
-
-    return update, bar
+    return steps(desc, total, enabled, unit)

@@ -21,7 +21,7 @@ from typing import Any
 
 from smactl import _core
 from smactl.cli.commands import add_command
-from smactl.cli.commands.common import fail, finite_argument, progress_bar
+from smactl.cli.commands.common import fail, finite_argument
 from smactl.daq.base import DaqBackend
 from smactl.mcaplog import LogAttachment
 from smactl.model.identify import (
@@ -35,6 +35,7 @@ from smactl.model.identify import (
     thermal_from_json,
     with_latent_heat,
 )
+from smactl.progress import phases
 
 DEFAULT_ACTUATOR = "wire"
 
@@ -311,7 +312,16 @@ def cmd_identify(args: argparse.Namespace) -> int:
             if args.force:
                 log_path.unlink(missing_ok=True)
             total = round(settings.duration_s() / settings.ts)
-            update, bar = progress_bar(total, f"identify {actuator}", enabled=not args.quiet)
+            if not args.quiet:  # before it starts: a real wire takes this long
+                print(
+                    f"identify {actuator}: {2 * settings.levels} curves, "
+                    f"{settings.duration_s() / 60:.1f} min of protocol ({total} periods of "
+                    f"{settings.ts * 1e3:g} ms), then the fit",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            protocol, fitting = f"identify {actuator}: protocol", f"identify {actuator}: fit"
+            report = phases(not args.quiet, units={fitting: "curve"})
             try:
                 result = identify(
                     daq,
@@ -321,10 +331,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
                     log_path=log_path,
                     backend_info={**info, "hardware": bool(daq.hardware)},
                     attachments=src.attachments,
-                    progress=update,
+                    progress=lambda done, n: report(protocol, done, n),
+                    fit_progress=lambda done, n: report(fitting, done, n),
                 )
             finally:
-                bar.close()
+                report.close()
         finally:
             daq.close()
         save_model(result.model, args.out)

@@ -129,16 +129,21 @@ def _print_figures(path: Path, controller: str, run_floor: Any) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from smactl.experiments.demo import run_demo, tqdm_progress
+    from smactl.experiments.demo import run_demo
+    from smactl.progress import phases
 
-    res = run_demo(
-        args.out,
-        plant=_plant(args.plant),
-        seed=args.seed,
-        preset=args.preset,
-        sensing=not args.no_sensing,
-        progress=None if args.quiet else tqdm_progress(),
-    )
+    report = phases(enabled=not args.quiet)
+    try:
+        res = run_demo(
+            args.out,
+            plant=_plant(args.plant),
+            seed=args.seed,
+            preset=args.preset,
+            sensing=not args.no_sensing,
+            progress=report,
+        )
+    finally:
+        report.close()
     print(f"report: {res.report}")
     print(f"model:  {res.model}")
     print(f"logs:   {len(res.logs)} in {res.out_dir}")
@@ -170,12 +175,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             model = load_model(args.model)
         except ModelError as e:
             fail(str(e))
-    update, bar = progress_bar(0, "evaluate", not args.quiet, unit="run")
-
-    def progress(done: int, total: int) -> None:
-        bar.total = total
-        update(done, total)
-
+    progress, bar = progress_bar(0, "evaluate", not args.quiet, unit="run")
     try:
         res = ev.evaluate(grid, args.out, model=model, jobs=args.jobs, progress=progress)
     except (ValueError, DaqError, PluginError, OSError) as e:

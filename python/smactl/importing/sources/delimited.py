@@ -7,17 +7,16 @@ from __future__ import annotations
 import csv
 import gzip
 import io
-import sys
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from smactl.importing.errors import ImportDataError
 from smactl.importing.sources.columns import Column, missing
+from smactl.progress import Phase
 
 #: Rows between two updates of the progress bar.
 _EVERY = 20000
@@ -114,16 +113,7 @@ def _read(path: Path, names: Sequence[str], fmt: TextFormat, progress: bool) -> 
         for _ in range(fmt.skip_rows):
             next(lines, None)
         first = row_no + 1 + fmt.skip_rows
-        bar = tqdm(
-            total=size,
-            unit="B",
-            unit_scale=True,
-            desc=path.name,
-            file=sys.stderr,
-            disable=not progress,
-            delay=0.5,
-            leave=False,
-        )
+        bar = Phase(path.name, size, "B", enabled=progress)
         with bar:
             for i, row in enumerate(csv.reader(lines, delimiter=delimiter)):
                 if not row:
@@ -131,6 +121,6 @@ def _read(path: Path, names: Sequence[str], fmt: TextFormat, progress: bool) -> 
                 for name, j in index.items():
                     cells[name].append(row[j] if j < len(row) else "")
                 if i % _EVERY == 0:
-                    bar.update(raw.tell() - bar.n)
-            bar.update(size - bar.n)
+                    bar.update(raw.tell())
+            bar.update(size)
     return {name: _numbers(path, name, cells[name], first) for name in names}

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import re
 import struct
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,11 +16,11 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from tqdm import tqdm
 
 from smactl.importing.errors import ImportDataError
 from smactl.importing.sources.columns import Samples, listing
 from smactl.mcaplog import decode_message
+from smactl.progress import Phase
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
@@ -120,13 +119,11 @@ def read_mcap(
         by_topic.setdefault(r.topic, []).append(k)
     first: dict[str, Any] = {}
     ros_stamps: set[str] = set()  # the channels whose time field is a ROS stamp (seconds)
-    bar = tqdm(
-        total=total, unit="msg", desc=path.name, file=sys.stderr, disable=not progress, delay=0.5
-    )
+    bar = Phase(path.name, total, "msg", enabled=progress)
     try:
         with open(path, "rb") as f, bar:
             for _, channel, message in make_reader(f).iter_messages(topics=wanted):
-                bar.update(1)
+                bar.advance(1)
                 try:
                     msg = decode_message(message.data)
                 except ValueError:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import itertools
 import json
 import os
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,7 @@ def fit(
     provenance: Mapping[str, Any] | None = None,
     thermal: _core.ThermalParams | None = None,
     workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> _core.Model:
     """One network per curve, assembled into a validated model.
 
@@ -84,11 +86,14 @@ def fit(
     strictly within each family (they do when the reversal currents do: the temperature
     reached grows with the current); a curve that breaks the order is an error naming both.
     Curves are trained on `workers` threads (the core releases the GIL; default: up to 4, one
-    per CPU); the result does not depend on it."""
+    per CPU); the result does not depend on it. `progress(done, total)` counts the curves
+    trained (the latent-heat search's included)."""
     th = data.thermal if thermal is None else thermal
     check = check_rows(data)
+    fits = len(LATENT_CANDIDATES) + 1 if check is not None and th.latent_heat_j_per_g > 0 else 1
+    tick = _counter(progress, fits * 2 * data.settings.levels)  # FOA and FOD curves per fit
     if check is None or th.latent_heat_j_per_g <= 0.0:
-        return _fit_with(data, th, provenance, workers, fit_temperatures(data, th))
+        return _fit_with(data, th, provenance, workers, fit_temperatures(data, th), tick=tick)
     # The search trains with an eighth of the starts (the choice, not the curves, is what it
     # is for), then the chosen latent heat is fitted in full.
     quick = max(1, data.settings.starts // 8)
@@ -96,7 +101,7 @@ def fit(
     for m in LATENT_CANDIDATES:
         th_h = with_latent_heat(th, th.latent_heat_j_per_g * m)
         temps = fit_temperatures(data, th_h)
-        model = _fit_with(data, th_h, provenance, workers, temps, starts=quick)
+        model = _fit_with(data, th_h, provenance, workers, temps, starts=quick, tick=tick)
         tried.append((check_rms(model, data, check, float(temps[check[0] - 1])), th_h, temps))
     best = min(range(len(tried)), key=lambda i: tried[i][0])  # ties: the first (less latent)
     _, chosen, temps = tried[best]
@@ -107,7 +112,7 @@ def fit(
         "chosen_j_per_g": chosen.latent_heat_j_per_g,
     }
     prov = {**(provenance or {}), "latent_heat": search}
-    model = _fit_with(data, chosen, prov, workers, temps)
+    model = _fit_with(data, chosen, prov, workers, temps, tick=tick)
     stall = estimate_stall(model, data.settings.i_max_a, data.settings.ts)
     if stall is not None:
         raise IdentifyError(f"the fitted model is refused: {stall}")
@@ -121,9 +126,10 @@ def _fit_with(
     workers: int | None,
     temps: np.ndarray,
     starts: int | None = None,
+    tick: Callable[[], None] = lambda: None,
 ) -> _core.Model:
     """`fit` with one set of thermal parameters and the temperatures they give
-    (`fit_temperatures`), and, for the search, fewer LM starts."""
+    (`fit_temperatures`), and, for the search, fewer LM starts; `tick()` after each curve."""
     train = train_settings(data.settings)
     if starts is not None:
         train["starts"] = starts
@@ -132,7 +138,7 @@ def _fit_with(
     direction = wire_direction(curves)
     n = workers if workers is not None else min(4, os.cpu_count() or 1)
     with ThreadPoolExecutor(max_workers=max(1, n)) as pool:
-        fitted = list(pool.map(lambda c: fit_curve(c, train, direction), curves))
+        fitted = list(pool.map(lambda c: _ticked(fit_curve(c, train, direction), tick), curves))
     for c, entry in zip(curves, fitted, strict=True):
         tables[c.kind].append(entry)
     for kind, tab in tables.items():
@@ -153,6 +159,25 @@ def _fit_with(
         return build_model(th, tables["foa"], tables["fod"], prov)
     except ValueError as e:
         raise IdentifyError(f"the identified model does not validate: {e}") from e
+
+
+def _counter(progress: Callable[[int, int], None] | None, total: int) -> Callable[[], None]:
+    """A `tick()` that reports `progress(done, total)` (from any of the fit's threads)."""
+    if progress is None:
+        return lambda: None
+    lock, done = threading.Lock(), [0]
+
+    def tick() -> None:
+        with lock:
+            done[0] += 1
+            progress(min(done[0], total), total)
+
+    return tick
+
+
+def _ticked(entry: dict[str, Any], tick: Callable[[], None]) -> dict[str, Any]:
+    tick()
+    return entry
 
 
 def _sort_levels(kind: str, table: list[dict[str, Any]]) -> None:

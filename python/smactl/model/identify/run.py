@@ -174,12 +174,15 @@ def identify(
     attachments: Sequence[LogAttachment] = (),
     progress: Callable[[int, int], None] | None = None,
     workers: int | None = None,
+    fit_progress: Callable[[int, int], None] | None = None,
 ) -> Identification:
     """Runs the protocol on an open backend and fits the model; with `log_path`, records it all
     to a new MCAP log (refused if the file exists): `run` metadata with experiment
     "identification", the `identify.json` attachment (plus `attachments`, e.g. the config),
     every sample and phase, losslessly, and the fitted model as `model.json`. The model's
-    provenance names the log (file name only), so `fit_from_log` on it gives the same file."""
+    provenance names the log (file name only), so `fit_from_log` on it gives the same file.
+    `progress` and `fit_progress`: `(done, total)` of the protocol's periods and of the curves
+    trained."""
     info = dict(backend_info or {})
     logger, log = (
         (None, None)
@@ -191,7 +194,7 @@ def identify(
         data = run_identification(daq, actuator, settings, thermal, log, progress, info)
         t1 = time.perf_counter()
         prov = {"log": Path(log_path).name} if log_path is not None else {}
-        model = fit(data, prov, workers=workers)
+        model = fit(data, prov, workers=workers, progress=fit_progress)
         t2 = time.perf_counter()
         if logger:
             logger.attach(
