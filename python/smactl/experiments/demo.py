@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from smactl import _core, experiments
+from smactl.daq.base import DaqBackend, describe
 from smactl.daq.sim import PlantConfig
 from smactl.experiments.report import (
     ExperimentRun,
@@ -26,6 +28,9 @@ from smactl.experiments.report import (
 from smactl.model import identify, save_model
 from smactl.progress import Phases as Progress
 from smactl.runlog import RunData
+
+#: The demo's wire: the sim backend's plant, or a factory of a simulated plugin backend.
+Wire = PlantConfig | Callable[[], DaqBackend]
 
 
 @dataclass
@@ -64,15 +69,33 @@ def wire_log_names() -> list[str]:
 
 
 def _identify(
-    out: Path, plant: PlantConfig, seed: int, progress: Progress | None
+    out: Path, wire: Wire, seed: int, progress: Progress | None
 ) -> tuple[_core.Model, Path]:
     """The identification run over the wire's current range (`identify.current_range`),
     logged (the fitted model is attached to its log)."""
     path = out / experiments.log_name(*IDENTIFICATION)
     cb = (lambda d, n: progress("identification", d, n)) if progress else None
-    result = identify.identify_simulated(
-        plant, seed, actuator=experiments.ACTUATOR, log_path=path, progress=cb
-    )
+    if isinstance(wire, PlantConfig):
+        result = identify.identify_simulated(
+            wire, seed, actuator=experiments.ACTUATOR, log_path=path, progress=cb
+        )
+        return result.model, path
+    daq = wire()
+    try:
+        daq.open([experiments.ACTUATOR])
+        thermal = identify.thermal_for_backend(daq, experiments.ACTUATOR)
+        lo, hi = identify.current_range(thermal)
+        result = identify.identify(
+            daq,
+            experiments.ACTUATOR,
+            identify.IdentifySettings(i_min_a=lo, i_max_a=hi),
+            thermal,
+            log_path=path,
+            backend_info={"name": describe(daq)},
+            progress=cb,
+        )
+    finally:
+        daq.close()
     return result.model, path
 
 
@@ -84,12 +107,15 @@ def run_demo(
     preset: str = "default",
     sensing: bool = True,
     progress: Progress | None = None,
+    backend: Callable[[], DaqBackend] | None = None,
 ) -> DemoResult:
     """Runs the whole demo into `out_dir` (created; the previous run's logs there are replaced,
     no other file is touched: `wire_log_names`) on `plant` (a preset name or a `PlantConfig`,
-    e.g. from `load_plant`) and returns where everything went. Parts run in spawned processes
-    on a second core: a script calling this needs the `if __name__ == "__main__"` guard."""
-    wire = PlantConfig.of(plant)
+    e.g. from `load_plant`), or on a simulated plugin wire (`backend()` makes a fresh one per
+    run: a backend is opened once; its actuator is `experiments.ACTUATOR`), and returns where
+    everything went. Parts run in spawned processes on a second core: a script calling this
+    needs the `if __name__ == "__main__"` guard."""
+    wire: Wire = PlantConfig.of(plant) if backend is None else backend
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # A log is created exclusively (never overwritten): a second run into the same folder
@@ -107,7 +133,8 @@ def run_demo(
         if shaft:
             sensing_metrics, timings["sensing"] = shaft.result()
     t3 = time.perf_counter()
-    sections = _sections(id_log, runs, wire, seed, preset, sensing_metrics)
+    label = wire.describe() if isinstance(wire, PlantConfig) else describe(wire())
+    sections = _sections(id_log, runs, label, seed, preset, sensing_metrics)
     report = write_report(out, sections, workers=2)
     timings["report"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
@@ -126,7 +153,7 @@ def _sensing(out: Path, seed: int) -> tuple[dict[str, Any], float]:
 
 def _wire(
     out: Path,
-    wire: PlantConfig,
+    wire: Wire,
     seed: int,
     preset: str,
     progress: Progress | None,
@@ -143,7 +170,10 @@ def _wire(
         t1 = time.perf_counter()
         path = out / experiments.log_name(name, ctrl)
         cb = (lambda d, n, lab=f"{name} {ctrl}": progress(lab, d, n)) if progress else None
-        experiments.run(name, ctrl, model, path, plant=wire, seed=seed, preset=preset, progress=cb)
+        sim, daq = (wire, None) if isinstance(wire, PlantConfig) else ("flexinol_90c", wire())
+        experiments.run(
+            name, ctrl, model, path, plant=sim, seed=seed, preset=preset, progress=cb, backend=daq
+        )
         timings[f"{name}--{ctrl}"] = time.perf_counter() - t1
         logs.append(path)
         runs.append((name, ctrl, path))
@@ -153,7 +183,7 @@ def _wire(
 def _sections(
     id_log: Path,
     runs: list[tuple[str, str, Path]],
-    plant: PlantConfig,
+    plant: str,
     seed: int,
     preset: str,
     sensing_metrics: dict[str, Any],
@@ -171,7 +201,7 @@ def _sections(
         else:
             closed.append(ExperimentRun(name, ctrl, run, experiments.ACTUATOR))
     notes = [
-        f"Simulated plant `{plant.describe()}` (docs/plant.md), seed {seed}; controller preset "
+        f"Simulated plant `{plant}` (docs/plant.md), seed {seed}; controller preset "
         f"`{preset}`; period {experiments.TS * 1e3:g} ms."
     ]
     for name in experiments.EXPERIMENTS:

@@ -62,3 +62,44 @@ def progress_bar(
     from smactl.progress import steps
 
     return steps(desc, total, enabled, unit)
+
+
+def options_argument(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup, flag: str = "--backend"
+) -> None:
+    """`--options` (alias `--backend-options`): the keyword arguments of `flag`'s backend."""
+    p.add_argument(
+        "--options",
+        "--backend-options",
+        dest="backend_options",
+        metavar="JSON|TOML|FILE",
+        help=f"options of {flag}'s backend: inline JSON ('{{\"seed\": 3}}') or TOML "
+        "('seed = 3'), or a .json / .toml file",
+    )
+
+
+def read_options(text: str | None, flag: str = "--options") -> dict[str, Any]:
+    """`--options`: a JSON object or TOML table, inline or in a file; errors name `flag`."""
+    import json
+    import tomllib
+    from pathlib import Path
+
+    if text is None:
+        return {}
+    path = Path(text).expanduser()
+    source = text
+    try:
+        if path.is_file():
+            source = path.read_text(encoding="utf-8")
+            doc: Any = tomllib.loads(source) if path.suffix == ".toml" else json.loads(source)
+        elif text.lstrip().startswith("{"):
+            doc = json.loads(text)
+        else:
+            doc = tomllib.loads(text)
+    except OSError as e:
+        fail(f"{flag} {text}: cannot read: {e.strerror or e}")
+    except ValueError as e:  # JSONDecodeError and TOMLDecodeError are ValueErrors
+        fail(f"{flag} {text!r}: neither a JSON object nor TOML: {e}")
+    if not isinstance(doc, dict):
+        fail(f"{flag} {text!r}: a JSON object or TOML table of the backend's options")
+    return doc

@@ -21,7 +21,7 @@ from typing import Any
 
 from smactl import _core
 from smactl.cli.commands import add_command
-from smactl.cli.commands.common import fail, finite_argument
+from smactl.cli.commands.common import fail, finite_argument, options_argument, read_options
 from smactl.daq.base import DaqBackend
 from smactl.mcaplog import LogAttachment
 from smactl.model.identify import (
@@ -30,8 +30,7 @@ from smactl.model.identify import (
     current_range,
     curve_table,
     identify,
-    thermal_for_plant,
-    thermal_for_wire,
+    thermal_for_backend,
     thermal_from_json,
     with_latent_heat,
 )
@@ -65,6 +64,7 @@ def register(sub: Any) -> None:
     src = p.add_argument_group("backend")
     src.add_argument("--config", type=Path, help="daemon config (TOML): backend and actuator")
     src.add_argument("--backend", help="backend without a config: sim (default) or module:Class")
+    options_argument(src)
     src.add_argument(
         "--plant",
         "--preset",
@@ -205,9 +205,10 @@ def _backend(args: argparse.Namespace) -> _Source:
     from smactl.daq.sim import SimBackend, load_plant
 
     if args.config is not None:
-        for flag in ("backend", "plant", "seed"):
+        for flag in ("backend", "plant", "seed", "backend_options"):
             if getattr(args, flag) is not None:
-                raise IdentifyError(f"--{flag} cannot be combined with --config (the config says)")
+                what = "--options" if flag == "backend_options" else f"--{flag}"
+                raise IdentifyError(f"{what} cannot be combined with --config (the config says)")
         from smactl.config.load import load_config
 
         cfg = load_config(args.config)
@@ -238,6 +239,8 @@ def _backend(args: argparse.Namespace) -> _Source:
     actuator = args.actuator or DEFAULT_ACTUATOR
     name = args.backend or "sim"
     if name == "sim":
+        if args.backend_options is not None:
+            raise IdentifyError("--options is for a module:Class backend (sim: --plant, --seed)")
         seed = 0 if args.seed is None else args.seed
         if not 0 <= seed < 1 << 64:
             raise IdentifyError(f"--seed {seed}: must be in [0, 2^64)")
@@ -251,20 +254,9 @@ def _backend(args: argparse.Namespace) -> _Source:
         for flag in ("plant", "seed"):
             if getattr(args, flag) is not None:
                 raise IdentifyError(f"--{flag} applies to the sim backend only, not {name!r}")
-        daq = create_backend(name, {})
+        daq = create_backend(name, read_options(args.backend_options))
         info = {"name": name}
     return _Source(daq, actuator, [actuator], [], None, None, info, [])
-
-
-def _known_thermal(daq: DaqBackend, actuator: str) -> _core.ThermalParams:
-    """Without --thermal: Table 2.1 scaled to a simulated wire's geometry, else Table 2.1's
-    wire, both with Flexinol's latent heat (`thermal_for_wire`)."""
-    from smactl.daq.sim import SimBackend
-
-    if isinstance(daq, SimBackend):
-        return thermal_for_plant(daq.plant_config(actuator))
-    ref = _core.ThermalParams.thesis()
-    return thermal_for_wire(ref.diameter_m, ref.length_m)
 
 
 def _print_table(model: _core.Model) -> None:
@@ -295,7 +287,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         _check_output(log_path, args.force, "log")
         src = _backend(args)
         daq, actuator, info = src.daq, src.actuator, src.info
-        thermal = _thermal(args.thermal) or _known_thermal(daq, actuator)
+        thermal = _thermal(args.thermal) or thermal_for_backend(daq, actuator)
         if src.drive is not None:
             try:
                 thermal = thermal.with_input(*src.drive)

@@ -5,7 +5,6 @@ report) and `smactl evaluate` (wires x seeds x scenarios, against the PID and th
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -13,12 +12,19 @@ from typing import Any
 
 from smactl import experiments
 from smactl.cli.commands import add_command
-from smactl.cli.commands.common import fail, progress_bar
-from smactl.daq.base import DaqError
+from smactl.cli.commands.common import (
+    ExitCode,
+    fail,
+    options_argument,
+    progress_bar,
+    read_options,
+)
+from smactl.daq.base import DaqBackend, DaqError
 from smactl.daq.plugins import PluginError, create_backend
 from smactl.daq.sim import PlantConfig, load_plant
 from smactl.experiments.scenarios import Scenario, ScenarioError
 from smactl.model import ModelError, load_model
+from smactl.model.identify import IdentifyError
 
 
 def _plant(spec: str) -> PlantConfig:
@@ -26,19 +32,6 @@ def _plant(spec: str) -> PlantConfig:
         return load_plant(spec)
     except DaqError as e:
         fail(f"--plant {e}")
-
-
-def _backend_options(text: str | None) -> dict[str, Any]:
-    """`--backend-options`: a JSON object of the backend's keyword arguments."""
-    if text is None:
-        return {}
-    try:
-        doc = json.loads(text)
-    except ValueError as e:
-        fail(f"--backend-options {text!r}: not JSON: {e}")
-    if not isinstance(doc, dict):
-        fail(f"--backend-options {text!r}: a JSON object of the backend's options")
-    return doc
 
 
 def _scenario(spec: str | None) -> Scenario | None:
@@ -68,9 +61,9 @@ def _sim(args: argparse.Namespace) -> int:
     closed = args.experiment not in experiments.OPEN_LOOP
     with_floor = closed and controller != experiments.ORACLE and not args.no_floor
 
-    options = _backend_options(args.backend_options)
+    options = read_options(args.backend_options)
     if args.backend_options is not None and args.backend is None:
-        fail("--backend-options needs --backend")
+        fail("--options needs --backend")
 
     def one(ctrl: str, path: str | Path) -> experiments.RunResult:
         update, bar = progress_bar(total, f"{args.experiment} {ctrl}", not args.quiet)
@@ -132,6 +125,19 @@ def _demo(args: argparse.Namespace) -> int:
     from smactl.experiments.demo import run_demo
     from smactl.progress import phases
 
+    backend = None
+    if args.backend is not None:
+        spec, options = args.backend, read_options(args.backend_options)
+        try:  # refused here, with its reason, not halfway through the demo
+            create_backend(spec, options)
+        except (DaqError, PluginError) as e:
+            fail(str(e))
+
+        def backend() -> DaqBackend:
+            return create_backend(spec, options)
+
+    elif args.backend_options is not None:
+        fail("--options needs --backend")
     report = phases(enabled=not args.quiet)
     try:
         res = run_demo(
@@ -141,7 +147,10 @@ def _demo(args: argparse.Namespace) -> int:
             preset=args.preset,
             sensing=not args.no_sensing,
             progress=report,
+            backend=backend,
         )
+    except (ValueError, DaqError, PluginError, IdentifyError) as e:
+        fail(str(e), ExitCode.FAILED)
     finally:
         report.close()
     print(f"report: {res.report}")
@@ -162,7 +171,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             seeds=ev.parse_list(args.seeds, "--seeds", int),
             duration_s=args.duration,
             backends=ev.parse_list(args.backends or "", "--backends"),
-            backend_options=_backend_options(args.backend_options),
+            backend_options=read_options(args.backend_options),
         )
         grid.check()
     except (ValueError, DaqError, PluginError) as e:
@@ -188,9 +197,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _backend_arguments(p: argparse.ArgumentParser, flag: str, metavar: str, text: str) -> None:
-    """`flag` (third-party simulated backends) and `--backend-options` (their JSON kwargs)."""
+    """`flag` (third-party simulated backends) and `--options` (their keyword arguments)."""
     p.add_argument(flag, metavar=metavar, help=text)
-    p.add_argument("--backend-options", metavar="JSON", help=f"keyword arguments of {flag} (JSON)")
+    options_argument(p, flag)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -274,6 +283,13 @@ def register(sub: Any) -> None:
     )
     d.add_argument("--out", default="demo-out", help="output folder (default %(default)s)")
     d.add_argument("--no-sensing", action="store_true", help="skip the force-sensing part")
+    _backend_arguments(
+        d,
+        "--backend",
+        "MODULE:CLASS",
+        "identify and run a third-party simulated wire instead of the sim one (--plant "
+        "unused; a fresh backend per run; docs/plugins.md)",
+    )
     _common(d)
     d.set_defaults(func=_demo)
 

@@ -5,7 +5,8 @@ documented name; every name below is re-exported here, from the module that does
 - `errors`: `IdentifyError`, which every part raises.
 - `schedule`: the settings (`IdentifySettings`) and the protocol's currents, phase by phase
   (`protocol`), the latent-heat check's steps among them.
-- `thermal`: the thermal parameters (`thermal_for_wire`, `thermal_for_plant`, ...), the current
+- `thermal`: the thermal parameters (`thermal_for_wire`, `thermal_for_plant`,
+  `thermal_for_backend`, ...), the current
   range carried to a wire (`current_range`), the temperature estimate (`estimate_temperatures`).
 - `logfile`: what the log holds (experiment, topics and schemas, the `identify.json`
   attachment) and a new one opened for writing, losslessly (`open_log`).
@@ -98,6 +99,7 @@ from smactl.model.identify.thermal import (
     current_range,
     estimate_temperatures,
     strain_span,
+    thermal_for_backend,
     thermal_for_plant,
     thermal_for_wire,
     thermal_from_json,
@@ -156,6 +158,7 @@ __all__ = [
     "settings_attachment",
     "state_topic",
     "strain_span",
+    "thermal_for_backend",
     "thermal_for_plant",
     "thermal_for_wire",
     "thermal_from_json",

@@ -20,8 +20,8 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from smactl import _core
-from smactl.daq.base import DaqError
-from smactl.daq.sim import PlantConfig
+from smactl.daq.base import DaqBackend, DaqError
+from smactl.daq.sim import PlantConfig, SimBackend
 from smactl.model.identify.errors import IdentifyError
 from smactl.model.identify.schedule import THESIS_RANGE_A
 
@@ -75,6 +75,16 @@ def thermal_for_plant(plant: str | PlantConfig) -> _core.ThermalParams:
         raise IdentifyError(str(e)) from e
     thermal = thermal_for_wire(p["diameter_m"], p["length_m"])
     return thermal if config.input in (None, "current") else thermal.with_input(*config.drive())
+
+
+def thermal_for_backend(daq: DaqBackend, actuator: str) -> _core.ThermalParams:
+    """What a user knows of `actuator` on `daq` without being told: a simulated wire's
+    geometry (`thermal_for_plant`), else Table 2.1's wire (`thermal_for_wire`), both with
+    Flexinol's latent heat (a plugin wire of another make wants `--thermal`)."""
+    if isinstance(daq, SimBackend):
+        return thermal_for_plant(daq.plant_config(actuator))
+    ref = _core.ThermalParams.thesis()
+    return thermal_for_wire(ref.diameter_m, ref.length_m)
 
 
 def current_range(thermal: _core.ThermalParams) -> tuple[float, float]:
