@@ -30,7 +30,9 @@ from daemon_helpers import (
     PYTHON,
     DaemonProc,
     NotifyListener,
+    make_config,
     sim_actuator,
+    smactl,
     thin_config,
 )
 from daemon_logs import attachments, events, only_log, validate_all
@@ -445,6 +447,50 @@ def _interrupt(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[str, str]
         proc.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack to stderr
         err = proc.communicate()[1]
         raise AssertionError(f"status --watch ignored SIGINT for {timeout} s: {err}")
+
+
+def test_run_unpaced_runs_a_simulated_wire_back_to_back(tmp_path, sockdir, model_file):
+    # `smactl run --unpaced`: the periods run back to back (less wall time between two period
+    # starts than the period), on a clock that moves a period per period, so the reading checks
+    # see fresh readings and the wire is driven to its setpoint as paced, only sooner.
+    sock, logs = sockdir / "u.sock", tmp_path / "logs"
+    period = 0.03
+    cfg = thin_config(tmp_path / "c.toml", sock, logs, sim_actuator(model_file), period_s=period)
+    argv = [PYTHON, "-m", "smactl.cli", "run", "--unpaced", "--config", str(cfg)]
+    d = DaemonProc(cfg, sock, argv=argv)
+    try:
+        d.wait_ready()
+        assert d.cli("set", "0.02").returncode == 0
+        st = d.wait_until(d.status()["t"] + 40.0)
+        a = st["actuators"]["wire1"]
+        assert a["fault"] == "none" and abs(a["strain"] - 0.02) < 2e-3, a
+        assert d.stop() == 0
+    finally:
+        d.kill()
+    assert "(unpaced: as fast as the CPU allows)" in d.stderr
+    log = read_log(only_log(logs))
+    loop = log.topic("/loop")
+    gaps = sorted(m["period_us"] for m in loop[1:])
+    assert gaps[len(gaps) // 2] < 0.5 * period * 1e6, gaps[len(gaps) // 2]  # back to back
+    assert all(m["lateness_us"] == 0.0 and not m["overrun"] and m["skipped"] == 0 for m in loop)
+    ts = [m["t"] for m in log.topic("/sma/wire1/state")]
+    assert all(abs(b - a - period) < 1e-9 for a, b in itertools.pairwise(ts))
+    assert not [e for e in events(log) if e["level"] != "info"], events(log)
+
+
+def test_run_unpaced_is_refused_on_hardware(tmp_path, sockdir, model_file):
+    sock = sockdir / "h.sock"
+    cfg = make_config(
+        tmp_path / "c.toml",
+        socket_path=sock,
+        log_dir=tmp_path / "logs",
+        backend="can",
+        options={"interface": "virtual", "channel": f"unpaced-{os.getpid()}"},
+        actuators=[sim_actuator(model_file)],
+    )
+    r = smactl("run", "--unpaced", "--config", str(cfg))
+    assert r.returncode == 1 and "is hardware, which runs in real time only" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
 
 
 def test_status_watch_rides_through_a_daemon_restart(tmp_path, sockdir, model_file):

@@ -17,7 +17,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if not args.config.is_file():
         fail(f"config file not found: {args.config}")
-    return Daemon(args.config).run()
+    return Daemon(args.config, unpaced=args.unpaced).run()
 
 
 def _config_check(args: argparse.Namespace) -> int:
@@ -75,6 +75,12 @@ def register(sub: Any) -> None:
         required=True,
         metavar="FILE",
         help="the daemon's TOML config (see `smactl config check`)",
+    )
+    p.add_argument(
+        "--unpaced",
+        action="store_true",
+        help="run a simulated backend as fast as the CPU allows, periods back to back on a "
+        "simulated clock (scripted tests; refused on a hardware backend)",
     )
     p.set_defaults(func=_run)
 

@@ -5,7 +5,9 @@
   since the previous period, the work's duration and whether the work ran past the next deadline
   (an overrun). After an overrun the missed deadlines are skipped, not caught up in a burst.
   A simulated backend (`hardware = False`) is paced in real time too: the daemon calls
-  `advance()` with the time to the next deadline each period.
+  `advance()` with the time to the next deadline each period; unless `unpaced` (`smactl run
+  --unpaced`, refused on hardware): then periods run back to back, on a loop clock that moves
+  one period per period (the reading checks judge ages on it), for scripted tests.
 - **Signals.** SIGTERM/SIGINT cut the loop's sleep short (a `signal.set_wakeup_fd` pipe): a
   period runs at once in which every actuator goes idle and its current to zero through the
   normal path (so well within one period), `STOPPING=1`, then the DAQ is closed (zero
@@ -87,8 +89,13 @@ class Daemon:
         env: Mapping[str, str] | None = None,
         out: Callable[[str], None] | None = None,
         install_signals: bool = True,
+        unpaced: bool = False,
     ) -> None:
         self.path = Path(config_path)
+        #: `smactl run --unpaced`: a simulated backend's periods back to back, on a clock that
+        #: moves a period per period (refused on hardware).
+        self.unpaced = unpaced
+        self._sim_clock = math.nan
         self.env = env
         self.say = out or (lambda line: print(f"smactl: {line}", file=sys.stderr, flush=True))
         self.journal = Journal(self.say)
@@ -251,6 +258,13 @@ class Daemon:
             with contextlib.suppress(Exception):
                 backend.close()
             raise DaemonError(f"cannot open the DAQ ({describe(backend)}): {err}") from err
+        if self.unpaced and backend.hardware:
+            with contextlib.suppress(Exception):
+                backend.close()
+            raise DaemonError(
+                f"--unpaced runs a simulated backend as fast as the CPU allows; "
+                f"{describe(backend)} is hardware, which runs in real time only"
+            )
         self.backend = backend
         self.on_log_error = config.daemon.on_log_error or (
             "safe" if backend.hardware else "continue"
@@ -263,7 +277,7 @@ class Daemon:
             [p.spec for p in prepared],
             config.daemon.period_s,
             log=self._journaled(self.log.log),
-            clock=time.monotonic,
+            clock=self._loop_clock,
             latching=True,
             self_clearing=self_clearing,
         )
@@ -331,8 +345,12 @@ class Daemon:
         # On the socket's thread: one deque append, and the journal's line.
         log = self.log
         if log is not None:
-            log.log("/commands", record.to_log(time.monotonic() - self.t0))
+            log.log("/commands", record.to_log(self._loop_clock() - self.t0))
         self.journal.command(record)
+
+    def _loop_clock(self) -> float:
+        """The loop's clock: monotonic, or unpaced the simulated one (a period per period)."""
+        return self._sim_clock if self.unpaced else time.monotonic()
 
     def _journaled(self, log: Callable[[str, Mapping[str, Any]], object]) -> LogFn:
         """The loop's log, with a journal line for each fault event."""
@@ -354,7 +372,7 @@ class Daemon:
         simulated = not self.backend.hardware
         streak_limit = max(3, math.ceil(0.5 / period))
         k = 0
-        t0 = self.t0 = time.monotonic()  # /commands shares the loop's start
+        t0 = self.t0 = self._sim_clock = time.monotonic()  # /commands shares the loop's start
         prev_start = math.nan
         last_status = -math.inf
         last_notify = time.monotonic()
@@ -383,15 +401,16 @@ class Daemon:
             # The next deadline: skip those already missed rather than run a burst.
             k_next = k + 1
             now = time.monotonic()
-            if t0 + k_next * period <= now:
+            if not self.unpaced and t0 + k_next * period <= now:
                 k_next = math.floor((now - t0) / period) + 1
                 self.stats.skipped += k_next - k - 1
             if simulated:
                 self.loop.advance((k_next - k) * period)
             end = time.monotonic()
             step_us = (end - start) * 1e6
-            lateness_us = (start - deadline) * 1e6
-            overrun = end > deadline + period
+            lateness_us = 0.0 if self.unpaced else (start - deadline) * 1e6
+            overrun = not self.unpaced and end > deadline + period
+            self._sim_clock += period
             self.stats.add(lateness_us, step_us, overrun)
             self.log.log(
                 "/loop",
@@ -416,7 +435,9 @@ class Daemon:
                 self.notify.ready(self.status_line())
                 self.say(
                     f"running {len(self.config.actuator)} actuator(s) on "
-                    f"{self.config.daq.backend}, period {period} s; socket "
+                    f"{self.config.daq.backend}, period {period} s"
+                    + (" (unpaced: as fast as the CPU allows)" if self.unpaced else "")
+                    + "; socket "
                     f"{self.server.path}; log {self.log.path}"
                 )
             if healthy and self.config.daemon.watchdog:
@@ -429,7 +450,8 @@ class Daemon:
                 self.notify.status(self.status_line())
             self.reloader.step()
             k = k_next
-            self._sleep_until(t0 + k * period)
+            if not self.unpaced:
+                self._sleep_until(t0 + k * period)
 
     def _log_stopping(self, start: float) -> None:
         """The stop event, once the zero currents went out: how long after the request, and the
