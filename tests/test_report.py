@@ -3,6 +3,7 @@ report's table carrying exactly those numbers, and the whole chain from MCAP fil
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import re
@@ -16,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from smactl.experiments import report
+from smactl.experiments.html import write_html
 from smactl.experiments.report import (
     ExperimentRun,
     IdentificationSection,
@@ -449,6 +451,26 @@ def test_report_figures_exist_and_are_linked(demo_report: Path) -> None:
         "steps--pid-current.png",
     ):
         assert must in links
+
+
+def test_report_html_is_the_same_report_self_contained(demo_report: Path) -> None:
+    # Every figure of report.md embedded in report.html, byte for byte; its tables as tables.
+    page = demo_report.with_suffix(".html").read_text()
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", demo_report.read_text())
+    embedded = re.findall(r'<img src="data:image/png;base64,([^"]+)"', page)
+    assert len(embedded) == len(links)
+    for name, data in zip(links, embedded, strict=True):
+        assert base64.b64decode(data) == (demo_report.parent / name).read_bytes(), name
+    assert page.count("<table>") == demo_report.read_text().count("\n| --- ")
+    assert "<title>" in page and 'src="' + links[0] not in page
+
+
+def test_report_html_escapes_what_the_markdown_quotes(tmp_path: Path) -> None:
+    md = tmp_path / "r.md"
+    md.write_text("# t\n\n<script>alert(1)</script>\n\n![gone](missing.png)\n")
+    page = write_html(md).read_text()
+    assert "<script>alert" not in page and "&lt;script&gt;" in page
+    assert '<img src="missing.png" alt="gone"' in page  # a missing figure stays a link
 
 
 def test_report_from_mcap_files_equals_report_from_messages(

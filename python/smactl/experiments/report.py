@@ -31,6 +31,7 @@ import numpy as np
 
 from smactl import _core, analysis
 from smactl.experiments import plots
+from smactl.experiments.html import write_html
 from smactl.runlog import ActuatorData, RunData
 
 PathLike = str | os.PathLike[str]
@@ -878,7 +879,8 @@ def _logs_md(sections: ReportSections) -> str:
 
 
 def write_report(out_dir: PathLike, sections: ReportSections, workers: int = 1) -> Path:
-    """Writes `report.md` and its PNGs into `out_dir` (created); returns the report's path.
+    """Writes `report.md`, its PNGs and `report.html` (the same, self-contained: `html`) into
+    `out_dir` (created); returns the Markdown report's path.
     `workers` > 1 draws the closed-loop runs' figures in that many processes (spawned: a
     script calling this needs the `if __name__ == "__main__"` guard)."""
     d = Path(out_dir)
@@ -922,6 +924,7 @@ def write_report(out_dir: PathLike, sections: ReportSections, workers: int = 1) 
     parts += [f"> {n}" for n in sections.notes]
     path = d / "report.md"
     path.write_text("\n\n".join(p for p in parts if p) + "\n", encoding="utf-8")
+    write_html(path)
     return path
 
 
