@@ -205,6 +205,19 @@ class DaemonConfig(_Section):
         description="Send WATCHDOG=1 to systemd while the loop is healthy (only when systemd "
         "asks for it: WatchdogSec= in the unit).",
     )
+    live: Boolean = Field(
+        False,
+        description="Serve the run's topics live over the Foxglove WebSocket protocol "
+        "(foxglove-sdk, the `live` extra): read-only (no publishing, parameters or services "
+        "from clients), the same schemas as the log, the events also as foxglove.Log on /log.",
+    )
+    live_host: String = Field(
+        "127.0.0.1",
+        min_length=1,
+        description="Where the live view listens: loopback by default. Another address serves "
+        "it to the network WITHOUT authentication: anyone who reaches the port sees the run.",
+    )
+    live_port: Integer = Field(8765, ge=1, le=65535, description="The live view's TCP port.")
     experiment: String | None = Field(
         None,
         max_length=MAX_EXPERIMENT_CHARS,

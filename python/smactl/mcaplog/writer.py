@@ -17,7 +17,7 @@ import os
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -56,6 +56,7 @@ class McapLogger:
         chunk_size: int = 256 << 10,
         extra_topics: Mapping[str, dict[str, Any]] | None = None,
         fsync: bool = False,
+        observers: Sequence[Callable[[str, Mapping[str, Any]], object]] = (),
     ) -> None:
         if not 0.0 < flush_s <= 1.0:
             raise ValueError(f"flush_s must be in (0, 1], got {flush_s}")
@@ -76,6 +77,11 @@ class McapLogger:
         self._control: deque[tuple[LogAttachment, int]] = deque()
         self._flush_s = flush_s
         self._topic_ok: dict[str, bool] = {}
+        #: Called with every message logged, on the caller's thread, before it is queued (the
+        #: daemon's journal and live view): they must be quick and must not change it; one
+        #: that raises is counted in `observer_errors`, never the caller's problem.
+        self.observers = list(observers)
+        self.observer_errors = 0
         self._dropped = 0
         self._dropped_reported = 0
         self._drop_lock = threading.Lock()
@@ -104,6 +110,11 @@ class McapLogger:
         t = msg.get("t")
         if not isinstance(t, int | float) or isinstance(t, bool):
             raise ValueError(f"message on {topic} needs a numeric 't', got {t!r}")
+        for observe in self.observers:
+            try:
+                observe(topic, msg)
+            except Exception:  # a journal line or a live client must not cost a log message
+                self.observer_errors += 1
         if self._closed or self._error is not None or len(self._queue) >= self._queue_size:
             with self._drop_lock:
                 self._dropped += 1

@@ -16,6 +16,7 @@ paces it and wires it to the rest, one module a part:
 - `status`: the `smactl status` snapshot, systemd's `STATUS=` line, health and the watchdog.
 - `stats`: the loop's timing counters and percentiles.
 - `journal`: one journal (stderr) line per accepted command and per fault, rate-limited.
+- `live`: the live view, the run's topics over the Foxglove WebSocket protocol, read-only.
 - `unit`: the systemd unit of this install (`smactl systemd-unit`), hardened.
 
 Controller settings from the config: `[actuator.mpc]`, `[actuator.ekf]`, `[actuator.pid]` are

@@ -46,6 +46,11 @@ class Journal:
             text = text[:MAX_QUOTED] + f"... ({len(record.request)} bytes)"
         self._line(f"command {record.cmd}: {text}")
 
+    def observe(self, topic: str, msg: Mapping[str, Any]) -> None:
+        """An observer of the run's log (`McapLogger.observers`): the fault events' lines."""
+        if topic == "/events":
+            self.event(msg)
+
     def event(self, msg: Mapping[str, Any]) -> None:
         """An `/events` message: a line when it is a fault."""
         code = msg.get("code")

@@ -42,6 +42,7 @@ from smactl.loop.control import ControlError, ControlServer, RequestRecord
 from smactl.loop.daemon import latches
 from smactl.loop.daemon.commands import Commands
 from smactl.loop.daemon.journal import Journal
+from smactl.loop.daemon.live import LiveError, LiveView
 from smactl.loop.daemon.prepare import (
     PreparedActuator,
     PreparedSensor,
@@ -54,7 +55,7 @@ from smactl.loop.daemon.status import Health, status, status_line
 from smactl.loop.notify import Notifier
 from smactl.mcaplog import McapLogger, run_log_path, run_metadata
 from smactl.mcaplog.private import make_dirs
-from smactl.runner import FAULT_CODES, ControlLoop, LogFn
+from smactl.runner import FAULT_CODES, ControlLoop
 from smactl.runner.latch import Latch
 from smactl.sensing.channel import SensorChannel
 
@@ -109,6 +110,7 @@ class Daemon:
         self.backend: DaqBackend | None = None
         self.log: McapLogger | None = None
         self.server: ControlServer | None = None
+        self.live: LiveView | None = None
         self.loop: ControlLoop | None = None
         self.stats = LoopStats()
         self.t0 = 0.0
@@ -212,6 +214,11 @@ class Daemon:
             backend = create_backend(config.daq.backend, config.daq.options)
         except PluginError as err:
             raise DaemonError(str(err)) from err
+        if self.unpaced and backend.hardware:  # refused before anything is opened
+            raise DaemonError(
+                f"--unpaced runs a simulated backend as fast as the CPU allows; "
+                f"{describe(backend)} is hardware, which runs in real time only"
+            )
         self_clearing = _self_clearing(config, backend.hardware)
         restored = self._restored_latches(config)
         attachments = [config_attachment(config)] + [p.attachment() for p in prepared]
@@ -233,23 +240,26 @@ class Daemon:
                 attachments=attachments,
                 queue_size=config.daemon.log_queue,
                 flush_s=config.daemon.log_flush_s,
+                observers=[self.journal.observe],
             )
         except OSError as err:
             raise DaemonError(
                 f"daemon.log_dir = {str(config.daemon.log_dir)!r}: cannot create the log: {err}"
             ) from err
+        if config.daemon.live:
+            try:
+                self.live = LiveView(config.daemon.live_host, config.daemon.live_port)
+            except LiveError as err:
+                self._discard_log()
+                raise DaemonError(f"daemon.live: {err}") from err
+            self.log.observers.append(self.live.observe)
         # The socket before the DAQ: a second daemon must fail here, before it touches the
         # outputs the first one drives.
         self.t0 = time.monotonic()
         try:
             self.server = ControlServer(config, on_request=self._on_request).start()
         except (ControlError, OSError) as err:  # OSError: its directory cannot be made
-            path = self.log.path
-            self.log.close()
-            self.log = None
-            if path is not None:
-                with contextlib.suppress(OSError):
-                    path.unlink()
+            self._discard_log()
             raise DaemonError(f"daemon.socket = {str(config.daemon.socket)!r}: {err}") from err
         try:
             backend.open(config.actuator_names(), config.sensor_names())
@@ -258,13 +268,6 @@ class Daemon:
             with contextlib.suppress(Exception):
                 backend.close()
             raise DaemonError(f"cannot open the DAQ ({describe(backend)}): {err}") from err
-        if self.unpaced and backend.hardware:
-            with contextlib.suppress(Exception):
-                backend.close()
-            raise DaemonError(
-                f"--unpaced runs a simulated backend as fast as the CPU allows; "
-                f"{describe(backend)} is hardware, which runs in real time only"
-            )
         self.backend = backend
         self.on_log_error = config.daemon.on_log_error or (
             "safe" if backend.hardware else "continue"
@@ -276,7 +279,7 @@ class Daemon:
             backend,
             [p.spec for p in prepared],
             config.daemon.period_s,
-            log=self._journaled(self.log.log),
+            log=self.log.log,
             clock=self._loop_clock,
             latching=True,
             self_clearing=self_clearing,
@@ -314,6 +317,7 @@ class Daemon:
         if self.server is not None:
             self.server.stop()
             self.server = None
+        self._close_live()
         if self.loop is not None:
             self._save_latches()  # a change in the last period too
         if self.latch_writer is not None:
@@ -337,6 +341,25 @@ class Daemon:
             self.log = None
         self.notify.close()
 
+    def _discard_log(self) -> None:
+        """A start that failed before the DAQ was opened: no log of it is kept (nor a live
+        view)."""
+        self._close_live()
+        assert self.log is not None
+        path = self.log.path
+        self.log.close()
+        self.log = None
+        if path is not None:
+            with contextlib.suppress(OSError):
+                path.unlink()
+
+    def _close_live(self) -> None:
+        if self.live is not None:
+            if self.log is not None:
+                self.log.observers.remove(self.live.observe)
+            self.live.close()
+            self.live = None
+
     def status_line(self) -> str:
         """The one-line status for systemd's `STATUS=` (`status.status_line`)."""
         return status_line(self)
@@ -351,16 +374,6 @@ class Daemon:
     def _loop_clock(self) -> float:
         """The loop's clock: monotonic, or unpaced the simulated one (a period per period)."""
         return self._sim_clock if self.unpaced else time.monotonic()
-
-    def _journaled(self, log: Callable[[str, Mapping[str, Any]], object]) -> LogFn:
-        """The loop's log, with a journal line for each fault event."""
-
-        def out(topic: str, msg: Mapping[str, Any]) -> object:
-            if topic == "/events":
-                self.journal.event(msg)
-            return log(topic, msg)
-
-        return out
 
     # -- the loop ----------------------------------------------------------------------------
 
@@ -437,6 +450,7 @@ class Daemon:
                     f"running {len(self.config.actuator)} actuator(s) on "
                     f"{self.config.daq.backend}, period {period} s"
                     + (" (unpaced: as fast as the CPU allows)" if self.unpaced else "")
+                    + (f"; live view {self.live.url}" if self.live is not None else "")
                     + "; socket "
                     f"{self.server.path}; log {self.log.path}"
                 )
