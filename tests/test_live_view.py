@@ -6,17 +6,15 @@ events as foxglove.Log on /log."""
 from __future__ import annotations
 
 import json
+import re
 import socket
 import struct
 import time
 from typing import Any
 
-import pytest
-
-pytest.importorskip("foxglove")
 from websockets.sync.client import ClientConnection, connect
 
-from daemon_helpers import DaemonProc, sim_actuator, thin_config
+from daemon_helpers import DaemonProc, sim_actuator, smactl, thin_config
 from smactl.mcaplog import schema_for, validate_message
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
@@ -137,3 +135,27 @@ def test_a_live_port_in_use_is_a_clear_start_failure(tmp_path, sockdir, model_fi
         err = d.proc.stderr.read()
     assert f"daemon.live: live view on 127.0.0.1:{port}" in err and "Traceback" not in err
     assert not list((tmp_path / "logs").glob("*.mcap"))  # no log of a run that never ran
+
+
+def test_the_shipped_layout_is_the_commands_and_names_the_logged_fields(tmp_path):
+    from importlib import resources
+
+    from smactl.loop.daemon.live import layout
+    from smactl.mcaplog import ACTUATOR_CONTROL, ACTUATOR_STATE, LOOP
+
+    shipped = resources.files("smactl") / "data" / "foxglove-layout.json"
+    assert shipped.read_text().strip() == layout(["wire1"])
+    doc = json.loads(layout(["a", "b"]))
+    paths = re.findall(r'"value": ?"(/[^"]+)"', json.dumps(doc))
+    assert paths and {p.split(".")[0] for p in paths} >= {"/sma/a/state", "/sma/b/control"}
+    fields = {
+        "state": ACTUATOR_STATE["properties"],
+        "control": ACTUATOR_CONTROL["properties"],
+        "/loop": LOOP["properties"],
+    }
+    for p in paths:  # every plotted path is a field the log has
+        topic, field = p.split(".")
+        kind = "/loop" if topic == "/loop" else topic.rsplit("/", 1)[1]
+        assert field in fields[kind], p
+    r = smactl("foxglove-layout", "-a", "a", "-a", "b")
+    assert r.returncode == 0 and json.loads(r.stdout) == doc

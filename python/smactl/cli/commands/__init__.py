@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("daemon", "run the control daemon in the foreground"),
     "config": ("daemon", "check a daemon config file"),
     "systemd-unit": ("daemon", "print a hardened systemd unit that runs this install's daemon"),
+    "foxglove-layout": ("daemon", "print a Foxglove layout for the live view or a run's log"),
     "set": ("client", "hold a strain setpoint (or an open-loop current)"),
     "traj": ("client", "follow a reference trajectory (step, sine, ramp, file)"),
     "mode": ("client", "switch an actuator's controller (mpc, pid, open-loop)"),

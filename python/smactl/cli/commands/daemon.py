@@ -49,11 +49,29 @@ def _systemd_unit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _foxglove_layout(args: argparse.Namespace) -> int:
+    names = list(args.actuator or [])
+    if args.config is not None:
+        from smactl.config.load import load_config
+        from smactl.config.problems import ConfigError
+
+        try:
+            names += load_config(args.config).actuator_names()
+        except ConfigError as err:
+            fail(" ".join(str(err).split()))
+    try:
+        from smactl.loop.daemon.live import layout
+    except ImportError:
+        fail("the layout needs foxglove-sdk: pip install 'smactl[live]'")
+    print(layout(names or ["wire1"]))
+    return 0
+
+
 # -- registration -----------------------------------------------------------------------------
 
 
 def register(sub: Any) -> None:
-    """Adds run, config and systemd-unit."""
+    """Adds run, config, systemd-unit and foxglove-layout."""
     fmt = argparse.RawDescriptionHelpFormatter
 
     p = add_command(
@@ -128,3 +146,21 @@ def register(sub: Any) -> None:
         help="the command that starts smactl (default: this install's, absolute)",
     )
     p.set_defaults(func=_systemd_unit)
+
+    p = add_command(
+        sub,
+        "foxglove-layout",
+        formatter_class=fmt,
+        description="Print a Foxglove layout (JSON; import it in Foxglove: Layouts > Import) "
+        "for the daemon's live view ([daemon] live = true, then Open connection > Foxglove "
+        "WebSocket, ws://127.0.0.1:8765) or a run's MCAP log: per actuator its strain against "
+        "the setpoint, its current, its temperature estimate and its faults; the loop's "
+        "lateness; the events. The package ships it for `wire1` (smactl/data/"
+        "foxglove-layout.json).",
+        epilog="Example: smactl foxglove-layout --config smactl.toml > smactl-layout.json",
+    )
+    p.add_argument("--config", "-c", type=Path, help="take the actuators from this config")
+    p.add_argument(
+        "--actuator", "-a", action="append", metavar="NAME", help="an actuator (repeatable)"
+    )
+    p.set_defaults(func=_foxglove_layout)

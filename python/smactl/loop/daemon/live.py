@@ -14,7 +14,7 @@ only while a client is subscribed to its topic.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from smactl.mcaplog import encode_message, schema_for
@@ -96,3 +96,56 @@ class LiveView:
     def close(self) -> None:
         """Stops the server (clients see it go)."""
         self.server.stop()
+
+
+def layout(actuators: Sequence[str]) -> str:
+    """A Foxglove layout (JSON, foxglove-sdk's `layouts`) for the live view or a run's log:
+    per actuator its strain against the setpoint, its current, its temperature estimate and its
+    fault over time; the loop's lateness; the events in the log panel."""
+    from foxglove import layouts as fl
+
+    def plot(title: str, series: list[tuple[str, str]], unit: str) -> Any:
+        paths = [fl.PlotSeries(value=v, label=label, enabled=True) for v, label in series]
+        config = fl.PlotConfig(paths=paths, show_legend=True, y_axis_label=unit)
+        return fl.SplitItem(content=fl.PlotPanel(title=title, config=config))
+
+    def each(field: str, topic: str = "state") -> list[tuple[str, str]]:
+        return [(f"/sma/{a}/{topic}.{field}", a) for a in actuators]
+
+    strain = [
+        s
+        for a in actuators
+        for s in (
+            (f"/sma/{a}/state.strain", f"{a} strain"),
+            (f"/sma/{a}/state.setpoint", f"{a} setpoint"),
+        )
+    ]
+    faults = [fl.StateTransitionsSeries(value=f"/sma/{a}/state.fault", label=a) for a in actuators]
+    left = fl.SplitContainer(
+        direction="column",
+        items=[
+            plot("strain and setpoint", strain, "strain"),
+            plot("current", each("command_a", "control"), "A"),
+            plot("temperature estimate", each("temperature_c"), "C"),
+        ],
+    )
+    right = fl.SplitContainer(
+        direction="column",
+        items=[
+            fl.SplitItem(
+                content=fl.StateTransitionsPanel(
+                    title="fault", config=fl.StateTransitionsConfig(paths=faults)
+                )
+            ),
+            plot("loop lateness", [("/loop.lateness_us", "lateness")], "us"),
+            fl.SplitItem(
+                proportion=2,
+                content=fl.LogPanel(title="events", config=fl.LogConfig(topic_to_render="/log")),
+            ),
+        ],
+    )
+    root = fl.SplitContainer(
+        direction="row",
+        items=[fl.SplitItem(proportion=2, content=left), fl.SplitItem(content=right)],
+    )
+    return str(fl.Layout(content=root).to_json())
