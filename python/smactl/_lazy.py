@@ -38,6 +38,8 @@ def exports(
 #: (pyproject's `[project.optional-dependencies]`; the core install is a headless controller's).
 EXTRAS: dict[str, str] = {
     "matplotlib": "plots",
+    "markdown_it": "plots",
+    "foxglove": "live",
     "scipy": "identify",
     "can": "can",
     "cantools": "can",

@@ -57,20 +57,49 @@ def finite_argument(
 def progress_bar(
     total: int, desc: str, enabled: bool = True, unit: str = "step"
 ) -> tuple[Callable[[int, int], None], Any]:
-    """A `progress(done, total)` callback backed by a tqdm bar on stderr, and the bar (close it)."""
-    from tqdm import tqdm  # here: the daemon's clients start without it
+    """A `progress(done, total)` callback for one phase and the phase (close it): a bar on a
+    terminal, else one line when it ends (`smactl.progress`)."""
+    from smactl.progress import steps
 
-    bar = tqdm(
-        total=total,
-        desc=desc,
-        unit=unit,
-        disable=not enabled,
-        file=sys.stderr,
-        mininterval=0.5,
-        leave=False,
+    return steps(desc, total, enabled, unit)
+
+
+def options_argument(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup, flag: str = "--backend"
+) -> None:
+    """`--options` (alias `--backend-options`): the keyword arguments of `flag`'s backend."""
+    p.add_argument(
+        "--options",
+        "--backend-options",
+        dest="backend_options",
+        metavar="JSON|TOML|FILE",
+        help=f"options of {flag}'s backend: inline JSON ('{{\"seed\": 3}}') or TOML "
+        "('seed = 3'), or a .json / .toml file",
     )
 
-    def update(done: int, _total: int) -> None:
-        bar.update(done - bar.n)
 
-    return update, bar
+def read_options(text: str | None, flag: str = "--options") -> dict[str, Any]:
+    """`--options`: a JSON object or TOML table, inline or in a file; errors name `flag`."""
+    import json
+    import tomllib
+    from pathlib import Path
+
+    if text is None:
+        return {}
+    path = Path(text).expanduser()
+    source = text
+    try:
+        if path.is_file():
+            source = path.read_text(encoding="utf-8")
+            doc: Any = tomllib.loads(source) if path.suffix == ".toml" else json.loads(source)
+        elif text.lstrip().startswith("{"):
+            doc = json.loads(text)
+        else:
+            doc = tomllib.loads(text)
+    except OSError as e:
+        fail(f"{flag} {text}: cannot read: {e.strerror or e}")
+    except ValueError as e:  # JSONDecodeError and TOMLDecodeError are ValueErrors
+        fail(f"{flag} {text!r}: neither a JSON object nor TOML: {e}")
+    if not isinstance(doc, dict):
+        fail(f"{flag} {text!r}: a JSON object or TOML table of the backend's options")
+    return doc

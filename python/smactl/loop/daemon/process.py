@@ -5,7 +5,9 @@
   since the previous period, the work's duration and whether the work ran past the next deadline
   (an overrun). After an overrun the missed deadlines are skipped, not caught up in a burst.
   A simulated backend (`hardware = False`) is paced in real time too: the daemon calls
-  `advance()` with the time to the next deadline each period.
+  `advance()` with the time to the next deadline each period; unless `unpaced` (`smactl run
+  --unpaced`, refused on hardware): then periods run back to back, on a loop clock that moves
+  one period per period (the reading checks judge ages on it), for scripted tests.
 - **Signals.** SIGTERM/SIGINT cut the loop's sleep short (a `signal.set_wakeup_fd` pipe): a
   period runs at once in which every actuator goes idle and its current to zero through the
   normal path (so well within one period), `STOPPING=1`, then the DAQ is closed (zero
@@ -39,6 +41,8 @@ from smactl.daq.plugins import PluginError, create_backend
 from smactl.loop.control import ControlError, ControlServer, RequestRecord
 from smactl.loop.daemon import latches
 from smactl.loop.daemon.commands import Commands
+from smactl.loop.daemon.journal import Journal
+from smactl.loop.daemon.live import LiveError, LiveView
 from smactl.loop.daemon.prepare import (
     PreparedActuator,
     PreparedSensor,
@@ -86,10 +90,16 @@ class Daemon:
         env: Mapping[str, str] | None = None,
         out: Callable[[str], None] | None = None,
         install_signals: bool = True,
+        unpaced: bool = False,
     ) -> None:
         self.path = Path(config_path)
+        #: `smactl run --unpaced`: a simulated backend's periods back to back, on a clock that
+        #: moves a period per period (refused on hardware).
+        self.unpaced = unpaced
+        self._sim_clock = math.nan
         self.env = env
         self.say = out or (lambda line: print(f"smactl: {line}", file=sys.stderr, flush=True))
+        self.journal = Journal(self.say)
         self.install_signals = install_signals
         self.notify = Notifier(env)
         self.config: Config | None = None
@@ -100,6 +110,7 @@ class Daemon:
         self.backend: DaqBackend | None = None
         self.log: McapLogger | None = None
         self.server: ControlServer | None = None
+        self.live: LiveView | None = None
         self.loop: ControlLoop | None = None
         self.stats = LoopStats()
         self.t0 = 0.0
@@ -203,6 +214,11 @@ class Daemon:
             backend = create_backend(config.daq.backend, config.daq.options)
         except PluginError as err:
             raise DaemonError(str(err)) from err
+        if self.unpaced and backend.hardware:  # refused before anything is opened
+            raise DaemonError(
+                f"--unpaced runs a simulated backend as fast as the CPU allows; "
+                f"{describe(backend)} is hardware, which runs in real time only"
+            )
         self_clearing = _self_clearing(config, backend.hardware)
         restored = self._restored_latches(config)
         attachments = [config_attachment(config)] + [p.attachment() for p in prepared]
@@ -224,23 +240,26 @@ class Daemon:
                 attachments=attachments,
                 queue_size=config.daemon.log_queue,
                 flush_s=config.daemon.log_flush_s,
+                observers=[self.journal.observe],
             )
         except OSError as err:
             raise DaemonError(
                 f"daemon.log_dir = {str(config.daemon.log_dir)!r}: cannot create the log: {err}"
             ) from err
+        if config.daemon.live:
+            try:
+                self.live = LiveView(config.daemon.live_host, config.daemon.live_port)
+            except LiveError as err:
+                self._discard_log()
+                raise DaemonError(f"daemon.live: {err}") from err
+            self.log.observers.append(self.live.observe)
         # The socket before the DAQ: a second daemon must fail here, before it touches the
         # outputs the first one drives.
         self.t0 = time.monotonic()
         try:
             self.server = ControlServer(config, on_request=self._on_request).start()
         except (ControlError, OSError) as err:  # OSError: its directory cannot be made
-            path = self.log.path
-            self.log.close()
-            self.log = None
-            if path is not None:
-                with contextlib.suppress(OSError):
-                    path.unlink()
+            self._discard_log()
             raise DaemonError(f"daemon.socket = {str(config.daemon.socket)!r}: {err}") from err
         try:
             backend.open(config.actuator_names(), config.sensor_names())
@@ -261,7 +280,7 @@ class Daemon:
             [p.spec for p in prepared],
             config.daemon.period_s,
             log=self.log.log,
-            clock=time.monotonic,
+            clock=self._loop_clock,
             latching=True,
             self_clearing=self_clearing,
         )
@@ -298,6 +317,7 @@ class Daemon:
         if self.server is not None:
             self.server.stop()
             self.server = None
+        self._close_live()
         if self.loop is not None:
             self._save_latches()  # a change in the last period too
         if self.latch_writer is not None:
@@ -321,15 +341,39 @@ class Daemon:
             self.log = None
         self.notify.close()
 
+    def _discard_log(self) -> None:
+        """A start that failed before the DAQ was opened: no log of it is kept (nor a live
+        view)."""
+        self._close_live()
+        assert self.log is not None
+        path = self.log.path
+        self.log.close()
+        self.log = None
+        if path is not None:
+            with contextlib.suppress(OSError):
+                path.unlink()
+
+    def _close_live(self) -> None:
+        if self.live is not None:
+            if self.log is not None:
+                self.log.observers.remove(self.live.observe)
+            self.live.close()
+            self.live = None
+
     def status_line(self) -> str:
         """The one-line status for systemd's `STATUS=` (`status.status_line`)."""
         return status_line(self)
 
     def _on_request(self, record: RequestRecord) -> None:
-        # On the socket's thread: one deque append.
+        # On the socket's thread: one deque append, and the journal's line.
         log = self.log
         if log is not None:
-            log.log("/commands", record.to_log(time.monotonic() - self.t0))
+            log.log("/commands", record.to_log(self._loop_clock() - self.t0))
+        self.journal.command(record)
+
+    def _loop_clock(self) -> float:
+        """The loop's clock: monotonic, or unpaced the simulated one (a period per period)."""
+        return self._sim_clock if self.unpaced else time.monotonic()
 
     # -- the loop ----------------------------------------------------------------------------
 
@@ -341,7 +385,7 @@ class Daemon:
         simulated = not self.backend.hardware
         streak_limit = max(3, math.ceil(0.5 / period))
         k = 0
-        t0 = self.t0 = time.monotonic()  # /commands shares the loop's start
+        t0 = self.t0 = self._sim_clock = time.monotonic()  # /commands shares the loop's start
         prev_start = math.nan
         last_status = -math.inf
         last_notify = time.monotonic()
@@ -370,15 +414,16 @@ class Daemon:
             # The next deadline: skip those already missed rather than run a burst.
             k_next = k + 1
             now = time.monotonic()
-            if t0 + k_next * period <= now:
+            if not self.unpaced and t0 + k_next * period <= now:
                 k_next = math.floor((now - t0) / period) + 1
                 self.stats.skipped += k_next - k - 1
             if simulated:
                 self.loop.advance((k_next - k) * period)
             end = time.monotonic()
             step_us = (end - start) * 1e6
-            lateness_us = (start - deadline) * 1e6
-            overrun = end > deadline + period
+            lateness_us = 0.0 if self.unpaced else (start - deadline) * 1e6
+            overrun = not self.unpaced and end > deadline + period
+            self._sim_clock += period
             self.stats.add(lateness_us, step_us, overrun)
             self.log.log(
                 "/loop",
@@ -403,7 +448,10 @@ class Daemon:
                 self.notify.ready(self.status_line())
                 self.say(
                     f"running {len(self.config.actuator)} actuator(s) on "
-                    f"{self.config.daq.backend}, period {period} s; socket "
+                    f"{self.config.daq.backend}, period {period} s"
+                    + (" (unpaced: as fast as the CPU allows)" if self.unpaced else "")
+                    + (f"; live view {self.live.url}" if self.live is not None else "")
+                    + "; socket "
                     f"{self.server.path}; log {self.log.path}"
                 )
             if healthy and self.config.daemon.watchdog:
@@ -416,7 +464,8 @@ class Daemon:
                 self.notify.status(self.status_line())
             self.reloader.step()
             k = k_next
-            self._sleep_until(t0 + k * period)
+            if not self.unpaced:
+                self._sleep_until(t0 + k * period)
 
     def _log_stopping(self, start: float) -> None:
         """The stop event, once the zero currents went out: how long after the request, and the
