@@ -205,6 +205,25 @@ class DaemonConfig(_Section):
         description="Send WATCHDOG=1 to systemd while the loop is healthy (only when systemd "
         "asks for it: WatchdogSec= in the unit).",
     )
+    realtime_priority: Integer | None = Field(
+        None,
+        ge=1,
+        le=99,
+        description="SCHED_FIFO priority of the loop's thread (1-99; unset: normal scheduling). "
+        "Applied when permitted (LimitRTPRIO= in the unit, CAP_SYS_NICE or root); `smactl run` "
+        "says whether it got it.",
+    )
+    lock_memory: Boolean = Field(
+        False,
+        description="mlockall: no page swapped out or faulted in mid-period (LimitMEMLOCK= in "
+        "the unit, or CAP_IPC_LOCK); said whether got.",
+    )
+    cpu_affinity: list[Integer] | None = Field(
+        None,
+        min_length=1,
+        description="CPUs the loop's thread runs on, e.g. [3] for a core isolated with "
+        "isolcpus=; said whether got.",
+    )
     live: Boolean = Field(
         False,
         description="Serve the run's topics live over the Foxglove WebSocket protocol "

@@ -17,6 +17,7 @@ paces it and wires it to the rest, one module a part:
 - `stats`: the loop's timing counters and percentiles.
 - `journal`: one journal (stderr) line per accepted command and per fault, rate-limited.
 - `live`: the live view, the run's topics over the Foxglove WebSocket protocol, read-only.
+- `realtime`: the loop thread's SCHED_FIFO priority, locked memory and CPUs, said got or refused.
 - `unit`: the systemd unit of this install (`smactl systemd-unit`), hardened.
 
 Controller settings from the config: `[actuator.mpc]`, `[actuator.ekf]`, `[actuator.pid]` are

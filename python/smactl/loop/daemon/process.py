@@ -39,7 +39,7 @@ from smactl.config.schema import Config
 from smactl.daq.base import DaqBackend, describe
 from smactl.daq.plugins import PluginError, create_backend
 from smactl.loop.control import ControlError, ControlServer, RequestRecord
-from smactl.loop.daemon import latches
+from smactl.loop.daemon import latches, realtime
 from smactl.loop.daemon.commands import Commands
 from smactl.loop.daemon.journal import Journal
 from smactl.loop.daemon.live import LiveError, LiveView
@@ -111,6 +111,8 @@ class Daemon:
         self.log: McapLogger | None = None
         self.server: ControlServer | None = None
         self.live: LiveView | None = None
+        #: The real-time settings asked for, got or refused (`status`'s `realtime`).
+        self.realtime: list[realtime.Outcome] = []
         self.loop: ControlLoop | None = None
         self.stats = LoopStats()
         self.t0 = 0.0
@@ -371,6 +373,16 @@ class Daemon:
             log.log("/commands", record.to_log(self._loop_clock() - self.t0))
         self.journal.command(record)
 
+    def _realtime(self) -> None:
+        """The loop thread's real-time settings, each said as got or refused (`realtime`)."""
+        assert self.config and self.log
+        c = self.config.daemon
+        self.realtime = realtime.apply(c.realtime_priority, c.lock_memory, c.cpu_affinity)
+        for o in self.realtime:
+            self.say(f"real time: {o.line()}")
+            if not o.got:
+                self.log.event(0.0, "warning", "realtime_refused", o.line(), None)
+
     def _loop_clock(self) -> float:
         """The loop's clock: monotonic, or unpaced the simulated one (a period per period)."""
         return self._sim_clock if self.unpaced else time.monotonic()
@@ -385,6 +397,7 @@ class Daemon:
         simulated = not self.backend.hardware
         streak_limit = max(3, math.ceil(0.5 / period))
         k = 0
+        self._realtime()
         t0 = self.t0 = self._sim_clock = time.monotonic()  # /commands shares the loop's start
         prev_start = math.nan
         last_status = -math.inf

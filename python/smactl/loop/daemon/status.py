@@ -113,6 +113,7 @@ def status(d: Daemon, healthy: bool) -> dict[str, Any]:
         "loop": d.stats.summary(),
         "log": {**d.log.stats(), "on_error": d.on_log_error},
         "daq": {"ok": loop.daq_ok, "errors": loop.daq_errors, "error": loop.daq_error},
+        "realtime": [{"setting": o.setting, "got": o.got, "detail": o.detail} for o in d.realtime],
         "reload": dict(d.reloader.info),
     }
     if d.channels:
