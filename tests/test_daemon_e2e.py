@@ -418,6 +418,17 @@ def test_example_config_runs_as_it_is(tmp_path):
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
+def _watch(sock: Path, stderr: int) -> subprocess.Popen:
+    """`smactl status --watch 0.2` as a person starts it (its stack on SIGABRT)."""
+    return subprocess.Popen(
+        [PYTHON, "-m", "smactl.cli", "status", "--watch", "0.2", "--socket", str(sock)],
+        stdout=subprocess.PIPE,
+        stderr=stderr,
+        text=True,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+    )
+
+
 def _lines_until(proc: subprocess.Popen, done, timeout: float) -> str:
     """What `proc` wrote to stdout, line by line, until `done(text so far)`; fails on its
     exit or after `timeout` s."""
@@ -502,13 +513,7 @@ def test_status_watch_rides_through_a_daemon_restart(tmp_path, sockdir, model_fi
     watch = None
     try:
         first.wait_ready()
-        watch = subprocess.Popen(
-            [PYTHON, "-m", "smactl.cli", "status", "--watch", "0.2", "--socket", str(sock)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONFAULTHANDLER": "1"},
-        )
+        watch = _watch(sock, stderr=subprocess.STDOUT)
         seen = _lines_until(watch, lambda t: f"smactl pid {first.proc.pid}," in t, timeout=60)
         assert first.stop() == 0
         seen += _lines_until(watch, lambda t: "retrying every 0.2 s" in t, timeout=30)
@@ -557,13 +562,7 @@ def test_trajectories_and_watch_through_the_cli(tmp_path, sockdir, model_file):
         )
         assert r.returncode == 0, r.stderr
         d.wait_until(d.status()["t"] + 1.5)
-        watch = subprocess.Popen(
-            [PYTHON, "-m", "smactl.cli", "status", "--watch", "0.2", "--socket", str(sock)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONFAULTHANDLER": "1"},
-        )
+        watch = _watch(sock, stderr=subprocess.PIPE)
         # Interrupt it once it has refreshed twice (not after a fixed time: on a loaded
         # machine its start alone can take seconds, and SIGINT during imports is not Ctrl-C).
         seen = _lines_until(watch, lambda text: text.count("open-loop") >= 2, timeout=60)

@@ -17,49 +17,31 @@ Request form (the `traj` request of the control socket, docs/protocol.md):
   optional header line.
 
 Parts: `shapes` (the trajectories and the CSV reader: no NumPy or pydantic at import, for the
-`smactl traj` client) and `request` (a request's form checked with pydantic); the names below are
-imported from them on first use (`smactl._lazy`).
+`smactl traj` client) and `request` (a request's form checked with pydantic), whose
+`parse_trajectory` is imported on first use (`smactl._lazy`).
 """
 
 from typing import TYPE_CHECKING
 
 from smactl._lazy import exports
+from smactl.loop.trajectory.shapes import (
+    MAX_FILE_BYTES,
+    MAX_LEVELS,
+    MAX_SAMPLES,
+    MIN_DWELL_S,
+    Ramp,
+    Sine,
+    Step,
+    Table,
+    Trajectory,
+    TrajectoryError,
+    read_csv_file,
+)
 
 if TYPE_CHECKING:
     from smactl.loop.trajectory.request import parse_trajectory
-    from smactl.loop.trajectory.shapes import (
-        MAX_FILE_BYTES,
-        MAX_LEVELS,
-        MAX_SAMPLES,
-        MIN_DWELL_S,
-        Ramp,
-        Sine,
-        Step,
-        Table,
-        Trajectory,
-        TrajectoryError,
-        read_csv_file,
-    )
 
-__getattr__, __dir__ = exports(
-    __name__,
-    {
-        "request": ("parse_trajectory",),
-        "shapes": (
-            "MAX_FILE_BYTES",
-            "MAX_LEVELS",
-            "MAX_SAMPLES",
-            "MIN_DWELL_S",
-            "Ramp",
-            "Sine",
-            "Step",
-            "Table",
-            "Trajectory",
-            "TrajectoryError",
-            "read_csv_file",
-        ),
-    },
-)
+__getattr__, __dir__ = exports(__name__, {"request": ("parse_trajectory",)})
 
 __all__ = [
     "MAX_FILE_BYTES",
