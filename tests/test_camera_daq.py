@@ -1,23 +1,33 @@
 """The `camera` backend (`smactl.daq.camera`): the simulated wire's strain measured by the
-synthetic camera (the closed loop on camera strain through the real `ControlLoop`), a folder
-of frames captured on its thread around the real-time sim (the frame's capture time as the
-reading's time: stale once the source ends), and the refusals."""
+synthetic camera (the closed loop on camera strain through the real `ControlLoop`), a synthetic
+camera with a latency (its frames' age logged as `latency_s`, compensated by the controller, the
+log replayed bit for bit), a folder of frames captured on its thread around the real-time sim
+(the frame's capture time as the reading's time: stale once the source ends), and the
+refusals."""
 
 from __future__ import annotations
 
+import json
 import time
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 import pytest
 
+from smactl import _core, experiments
 from smactl.camera.calibration import Calibration
 from smactl.camera.lens import THESIS_LENS
 from smactl.camera.synthetic import SyntheticCamera
 from smactl.daq.base import DaqError
 from smactl.daq.camera import CameraBackend
 from smactl.daq.plugins import create_backend, validate_options
+from smactl.daq.sim import PlantConfig, SimBackend
+from smactl.mcaplog import LogAttachment, McapLogger, encode_message, run_metadata, validate_log
+from smactl.replay import replay
+from smactl.runlog import RunData
 from smactl.runner import ActuatorSpec, ControlLoop
 
 MODEL = Path(__file__).parent.parent / "python" / "smactl" / "data" / "default_model.json"
@@ -43,6 +53,78 @@ def test_the_loop_closes_on_the_synthetic_cameras_strain() -> None:
     assert np.ptp(strains) > 1e-4  # the wire heating towards the setpoint
     assert np.abs(errors).max() < 1e-5
     assert 0 < daq.latency_s["w"] < 0.5
+
+
+def _late_camera_log(path: Path, delay_s: float, n: int = 150) -> Path:
+    """A closed loop on a synthetic camera whose frames are `delay_s` old, logged as `smactl
+    sim` logs (model and settings attached, so it replays)."""
+    daq = CameraBackend(cameras={"w": {"source": "synthetic", "delay_s": delay_s}})
+    model = MODEL.read_text()
+    settings = _core.controller_settings()
+    attachments = [
+        LogAttachment("model.json", model.encode(), "application/json"),
+        LogAttachment("controller.json", settings.encode(), "application/json"),
+    ]
+    logger = McapLogger(path, run=run_metadata("sim"), attachments=attachments)
+    try:
+        daq.open(["w"])
+        loop = ControlLoop(daq, [ActuatorSpec("w", model)], TS, experiments.lossless(logger))
+        for k in range(n):
+            loop.set_setpoint("w", 0.03 if k < n // 2 else 0.02)
+            loop.period()
+            daq.advance(TS)
+    finally:
+        daq.close()
+        logger.close()
+    return path
+
+
+def test_a_late_camera_is_judged_logged_and_replayed_by_its_frames_age(tmp_path: Path) -> None:
+    daq = CameraBackend(cameras={"w": {"source": "synthetic", "delay_s": 2 * TS}})
+    daq.open(["w"])
+    seen = []
+    for _ in range(100):
+        r = daq.read().actuators["w"]
+        seen.append((r.t, r.latency_s, r.strain, r.strain_true))
+        daq.command({"w": 0.45})
+        daq.advance(TS)
+    daq.close()
+    t, lat, strain, true = (np.array(c) for c in zip(*seen, strict=True))
+    # Each reading is the frame of two periods ago (the first two: the first frame, as old as
+    # the run so far): its time, its age and, on the heating wire, the strain then.
+    assert lat == pytest.approx([0, TS] + [2 * TS] * 98)
+    assert t == pytest.approx([0, 0] + [TS * k for k in range(98)])
+    # (The wire expands 3-7e-6 a period before it transforms; the camera reads 1.5e-6.)
+    assert np.abs(strain[2:] - true[:-2]).max() < 2e-6 < np.abs(strain[2:] - true[2:]).min()
+
+    path = _late_camera_log(tmp_path / "late.mcap", 2 * TS)
+    assert validate_log(path) == 300  # every message valid against its schema
+    w = RunData.from_mcap(path).actuator("w")
+    lat = w.state["latency_s"]
+    assert np.all(lat[2:] == pytest.approx(2 * TS)) and np.all(w.state["valid"])
+    res = replay(path)
+    assert res.bit_exact, res.message()
+    # The latency is part of what the controller was given: replayed without compensation
+    # the decisions differ from the first period it was given a latency to advance over.
+    off = replay(path, overrides={"latency_compensation": False}).actuators["w"]
+    assert off.mismatch is not None and 1 <= off.mismatch.step < 5, off.mismatch
+
+
+def test_no_camera_no_latency_in_the_log() -> None:
+    # The sim alone: `latency_s` is not known, left out of every message as written.
+    daq = SimBackend({"w": PlantConfig(seed=1)})
+    daq.open(["w"])
+    msgs: list[tuple[str, Mapping[str, Any]]] = []
+    loop = ControlLoop(
+        daq, [ActuatorSpec("w", MODEL.read_text())], TS, lambda t, m: msgs.append((t, m))
+    )
+    loop.set_setpoint("w", 0.03)
+    for _ in range(5):
+        loop.period()
+        daq.advance(TS)
+    daq.close()
+    states = [json.loads(encode_message(m)) for t, m in msgs if t == "/sma/w/state"]
+    assert len(states) == 5 and all("strain" in m and "latency_s" not in m for m in states)
 
 
 def test_a_captured_folder_gives_the_frames_strain_and_age(tmp_path: Path) -> None:

@@ -361,6 +361,7 @@ class Controller:
         valid: bool = True,
         open_loop_a: float = ...,
         preview: Sequence[float] | None = None,
+        latency_s: float = ...,
     ) -> dict[str, Any]: ...
     mode: str
     #: A cap on the command (None: none), A: the output ramp after a cleared fault.
@@ -391,6 +392,7 @@ class ControllerBank:
         valid: NDArray[np.bool_],
         open_loop_a: NDArray[np.float64],
         preview: NDArray[np.float64] | None = None,
+        latency_s: NDArray[np.float64] | None = None,
     ) -> dict[str, Any]: ...
     def mode(self, i: int) -> str: ...
     def set_mode(self, i: int, mode: str) -> None: ...

@@ -8,7 +8,7 @@ sim/demo run, over the `run` metadata's `controller_preset`; or, for a daemon lo
 actuator's controller is then stepped, period by period, on exactly what the recorded one was
 given (`strain`, `setpoint`, `resistance_ohm`, `valid`, `open_loop_a` and, when the reference
 was known ahead, `setpoint_preview` of `/sma/ID/state`; after a cleared fault the restart
-`reset_c` and the output ramp's `current_cap_a`), in
+`reset_c` and the output ramp's `current_cap_a`; a camera's `latency_s`), in
 the recorded `mode` (a change of mode is applied before the period it first appears in, as the
 loop does), and its decisions are compared bit for bit with the recorded ones (`FIELDS`).
 
@@ -394,6 +394,7 @@ def _replay_actuator(
     preview = s.get("setpoint_preview")
     nan = np.full(n, np.nan)
     resets, caps = s.get("reset_c", nan), s.get("current_cap_a", nan)
+    latency = s.get("latency_s", nan)
     out = {k: np.full(n, np.nan) for k in (*_STATE_OUT, *_CONTROL_OUT)}
     cols = [out[k] for k in (*_STATE_OUT, *_CONTROL_OUT)]
     keys = (*_STATE_OUT, *_CONTROL_OUT)
@@ -420,6 +421,7 @@ def _replay_actuator(
             bool(valid[k]),
             float(open_loop[k]),
             pv if isinstance(pv, list) else None,
+            float(latency[k]),
         )
         for col, key in zip(cols, keys, strict=True):
             col[k] = o[key]

@@ -65,6 +65,7 @@ fn record(
         let x = StepInput {
             preview: Preview::NONE,
             open_loop_a: warmup_a.unwrap_or(0.0),
+            latency_s: f64::NAN,
             ..input(wire.step(u, TS), setpoint(k, phase))
         };
         u = c.step(&x).command_a;

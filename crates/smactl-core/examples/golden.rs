@@ -168,6 +168,7 @@ fn controller() {
                 resistance_ohm: f64::NAN,
                 valid: k % 97 != 50,
                 open_loop_a: 0.35,
+                latency_s: f64::NAN,
             };
             let o = c.step(&x);
             emit(&format!("controller/{name}"), k, &o);

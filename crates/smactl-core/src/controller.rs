@@ -6,6 +6,9 @@
 //!    the step shrunk by the latent heat of what the model says transforms on the way when the
 //!    thermal parameters have one ([`ThermalParams::latent_factor`]); then the strain-driven
 //!    temperature correction and the on-line convection multiplier (see the settings);
+//!    A reading that is [`StepInput::latency_s`] old (a camera's frame) is advanced to `k` by
+//!    the model's predicted change since it was taken (see `advanced`), when
+//!    [`ControllerSettings::latency_compensation`] is on;
 //! 2. the NPM steps its memory to `T(k)` and predicts `y_p(k)` (the one-step-ahead prediction);
 //! 3. the ANPM (EKF) adapts the active curves to `y(k)` (when adaptation is on and the sample is
 //!    valid); a diverged model falls back to the offline NPM (SPEC section 7);
@@ -151,6 +154,12 @@ pub struct ControllerSettings {
     /// JSON: the defaults (the `bias` filter, as before the setting).
     #[serde(default)]
     pub correction: CorrectionSettings,
+    /// Compensate a reading's latency ([`StepInput::latency_s`]: a camera's frame is older
+    /// than the period it is used in): the reading is advanced by the model's predicted
+    /// change over the delay (a Smith predictor, see [`Controller::step`]). False: the reading
+    /// is taken as the strain now. Missing in JSON: true (no latency given: no effect).
+    #[serde(default = "yes")]
+    pub latency_compensation: bool,
     /// LM MPC settings (`u_min`, `u_max` and `ts` are taken from the fields above).
     pub mpc: MpcSettings,
     /// Iterated EKF settings.
@@ -189,6 +198,7 @@ impl Default for ControllerSettings {
             convection_range: 2.0,
             convection_tau_s: 1.0,
             correction: CorrectionSettings::default(),
+            latency_compensation: true,
             // On the simulated Flexinol wire (docs/mpc.md, "closed loop on the plant") the
             // terminal temperature term at 1.0/K gave steps RMS 0.0046 and 0.05 Hz sine RMS
             // 0.00057 against 0.0141 / 0.0116 at the MPC's own default of 0.2/K: the identified
@@ -221,6 +231,10 @@ impl Default for ControllerSettings {
 
 fn default_convection_range() -> f64 {
     2.0
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl ControllerSettings {
@@ -440,6 +454,25 @@ pub struct StepInput {
     pub valid: bool,
     /// The current to apply in open-loop mode, A.
     pub open_loop_a: f64,
+    /// How old the strain reading is when it is used, s: its capture time to this step (a
+    /// camera's frame), NaN where not known (every other sensor). Compensated when
+    /// [`ControllerSettings::latency_compensation`] is on, up to [`LATENCY_MAX_PERIODS`]
+    /// periods; NaN, zero or negative: the reading is the strain now.
+    #[serde(default = "nan")]
+    pub latency_s: f64,
+}
+
+/// The longest latency [`Controller::step`] compensates, in periods (a longer one is taken as
+/// this many).
+pub const LATENCY_MAX_PERIODS: usize = 8;
+
+/// The adapted model's hysteresis memory and temperature at the last periods (the newest
+/// first), kept once a step was given a latency: what a delayed reading saw is predicted from
+/// them with the model in force now.
+type Past = std::collections::VecDeque<(f64, Memory)>;
+
+fn empty_past() -> Past {
+    Past::with_capacity(LATENCY_MAX_PERIODS)
 }
 
 crate::record::step_output! {
@@ -543,6 +576,10 @@ struct ControllerState {
     /// fault is cleared, set by the caller each period (see [`Controller::set_current_cap`]).
     #[serde(default = "nan", with = "nan_as_null")]
     current_cap_a: f64,
+    /// The last periods' (temperature, memory), for the latency compensation (empty until a
+    /// step is given a latency; not written then, so such snapshots are as before).
+    #[serde(default = "empty_past", skip_serializing_if = "Past::is_empty")]
+    past: Past,
 }
 
 fn one() -> f64 {
@@ -607,11 +644,13 @@ impl ControllerState {
             && (1.0 / r..=r).contains(&self.h_scale)
             && self.correction_mean.is_finite()
             && self.trend.is_valid()
-            && (self.current_cap_a.is_nan() || (0.0..=f64::MAX).contains(&self.current_cap_a));
+            && (self.current_cap_a.is_nan() || (0.0..=f64::MAX).contains(&self.current_cap_a))
+            && self.past.len() <= LATENCY_MAX_PERIODS
+            && self.past.iter().all(|(t, _)| t.is_finite());
         if !ok {
             return Err(refused(
                 "t_est, u_prev, bias, h_scale, correction_mean, trend or current_cap_a out of \
-                 range",
+                 range (or too long a latency history)",
             ));
         }
         Ok(())
@@ -626,8 +665,12 @@ impl From<Controller> for ControllerState {
 
 impl TryFrom<ControllerState> for Controller {
     type Error = Error;
-    fn try_from(state: ControllerState) -> Result<Self, Error> {
+    fn try_from(mut state: ControllerState) -> Result<Self, Error> {
         state.check()?;
+        // Restored with just its length: room for the whole history, so no step allocates.
+        state
+            .past
+            .reserve(LATENCY_MAX_PERIODS.saturating_sub(state.past.len()));
         Ok(Self {
             mpc: Mpc::new(state.settings.mpc)?,
             direction: state.anpm.offline().major_direction(),
@@ -665,6 +708,7 @@ impl Controller {
             over_temperature: false,
             steps: 0,
             current_cap_a: f64::NAN,
+            past: empty_past(),
         };
         Self::try_from(state)
     }
@@ -693,6 +737,7 @@ impl Controller {
         s.last_strain = f64::NAN;
         s.over_temperature = false;
         s.steps = 0;
+        s.past.clear();
     }
 
     /// The current mode.
@@ -823,6 +868,15 @@ impl Controller {
             && x.strain.is_finite()
             && x.strain >= cfg.strain_valid_min
             && x.strain <= cfg.strain_valid_max;
+        // 1b. A reading `latency_s` old, advanced to now (judged valid as it was measured).
+        let shifted;
+        let x = match advanced(s, x, t) {
+            Some(strain) => {
+                shifted = StepInput { strain, ..*x };
+                &shifted
+            }
+            None => x,
+        };
 
         // 2./3. Model step, then adaptation on a valid sample.
         out.strain_pred_offline = s.anpm.offline().step(&mut s.memory_offline, t);
@@ -832,6 +886,12 @@ impl Controller {
             report_ekf(&mut s.anpm, &rep, &mut out);
         } else {
             out.strain_pred = s.anpm.npm().step(&mut s.memory, t);
+        }
+        if cfg.latency_compensation && (x.latency_s.is_finite() || !s.past.is_empty()) {
+            if s.past.len() >= LATENCY_MAX_PERIODS {
+                s.past.pop_back();
+            }
+            s.past.push_front((t, s.memory));
         }
         let cc = cfg.correction;
         out.strain_pred_corrected = match cc.mode {
@@ -1060,6 +1120,41 @@ pub fn step_batch(
     Ok(())
 }
 
+/// The reading advanced over its latency, a Smith predictor on the model: `d = latency_s / ts`
+/// periods (at most [`LATENCY_MAX_PERIODS`]; a fraction interpolated between two periods),
+/// `y(k) = y_measured + y_model(k) - y_model(k - d)`, both predictions made with the model in
+/// force now (its curves as adapted so far) from the memory and temperature of then and of now
+/// (the temperature estimate, stepped with the commands applied since, is the state
+/// propagated over the delay). The EKF's innovation is then the reading against the
+/// prediction of when it was taken, and the MPC starts from now. None: nothing to compensate
+/// (off, no latency, no history yet, or a non-finite result).
+fn advanced(s: &ControllerState, x: &StepInput, t: f64) -> Option<f64> {
+    let lat = x.latency_s;
+    if !(s.settings.latency_compensation && lat > 0.0 && lat.is_finite()) {
+        return None;
+    }
+    let oldest = *s.past.back()?;
+    let d = (lat / s.settings.ts).min(LATENCY_MAX_PERIODS as f64);
+    let whole = d.floor();
+    let at = |j: usize| -> f64 {
+        let (tj, m) = match j {
+            0 => (t, s.memory),
+            _ => *s.past.get(j - 1).unwrap_or(&oldest),
+        };
+        s.anpm.predict(&m, tj)
+    };
+    let now = at(0);
+    let j = whole as usize;
+    let frac = d - whole;
+    let then = if frac > 0.0 {
+        at(j) + frac * (at(j + 1) - at(j))
+    } else {
+        at(j)
+    };
+    let y = x.strain + (now - then);
+    y.is_finite().then_some(y)
+}
+
 /// The MPC's setpoints `y_d(k), y_d(k+1), ..`: the setpoint, then its preview; the array and
 /// how much of it is used.
 fn setpoints(x: &StepInput) -> ([f64; PREVIEW_MAX + 1], usize) {
@@ -1090,6 +1185,97 @@ mod tests {
         fn step(&mut self, u: f64) -> f64 {
             self.0.step(u, 0.03)
         }
+    }
+
+    /// The staircase closed on the controller's own model read `delay` periods late (each
+    /// reading `delay * ts` old, said so in `latency_s`): (tracking RMS of the wire's strain
+    /// now, RMS of the EKF's innovation).
+    fn delayed_loop(compensate: bool, delay: usize) -> (f64, f64) {
+        let settings = ControllerSettings {
+            latency_compensation: compensate,
+            ..ControllerSettings::default()
+        };
+        let mut c = Controller::new(&model(), settings).unwrap();
+        let mut plant = ModelPlant::new();
+        let (mut u, mut seen) = (0.0, std::collections::VecDeque::new());
+        let (mut track, mut innov, mut n) = (0.0, 0.0, 0.0);
+        for (k, sp) in [0.02, 0.035, 0.025, 0.04, 0.03]
+            .iter()
+            .flat_map(|&sp| [sp; 150])
+            .enumerate()
+        {
+            let y = plant.step(u);
+            seen.push_back(y);
+            let late = if seen.len() > delay {
+                seen.pop_front().unwrap()
+            } else {
+                seen[0]
+            };
+            let x = StepInput {
+                latency_s: delay as f64 * 0.03,
+                ..input(late, sp)
+            };
+            let out = c.step(&x);
+            u = out.command_a;
+            if k >= 150 {
+                track += (y - sp) * (y - sp);
+                innov += out.ekf_innovation.powi(2);
+                n += 1.0;
+            }
+        }
+        ((track / n).sqrt(), (innov / n).sqrt())
+    }
+
+    #[test]
+    fn a_late_reading_is_advanced_by_the_models_change_over_the_delay() {
+        // Without a latency the step is as it was: the same outputs bit for bit.
+        let (plain, zero) = (delayed_loop(true, 0), delayed_loop(false, 0));
+        assert_eq!(plain.0.to_bits(), zero.0.to_bits());
+        for delay in [2, 4] {
+            let (on, off) = (delayed_loop(true, delay), delayed_loop(false, delay));
+            // On its own model the compensated reading is the strain now: the innovation is
+            // the reading against the prediction of when it was taken, near zero.
+            assert!(
+                on.1 < 0.2 * off.1,
+                "delay {delay}: innovation {on:?} vs {off:?}"
+            );
+            // And the loop is the undelayed one (to rounding): the plant is the model, so the
+            // advanced reading is the strain now. (Uncompensated, 2 periods late: 0.00520
+            // against 0.00658: a perfect model has nothing to learn from its feedback.)
+            let gap = (on.0 - plain.0).abs();
+            assert!(
+                gap < 1e-9,
+                "delay {delay}: tracking {on:?} vs none {plain:?}"
+            );
+            assert!((off.0 - plain.0).abs() > 1e-5, "delay {delay}: {off:?}");
+        }
+    }
+
+    #[test]
+    fn the_latency_history_is_in_the_snapshot_and_bounded() {
+        let mut c = Controller::new(&model(), ControllerSettings::default()).unwrap();
+        let before = serde_json::to_string(&c).unwrap();
+        assert!(
+            !before.contains("past"),
+            "no latency, no history in the snapshot"
+        );
+        for k in 0..20 {
+            let x = StepInput {
+                latency_s: 0.05,
+                ..input(0.02 + 1e-4 * f64::from(k), 0.03)
+            };
+            c.step(&x);
+        }
+        assert_eq!(c.state.past.len(), LATENCY_MAX_PERIODS);
+        let mut d: Controller = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        let x = StepInput {
+            latency_s: 0.05,
+            ..input(0.03, 0.03)
+        };
+        let (a, b) = (format!("{:?}", c.step(&x)), format!("{:?}", d.step(&x)));
+        assert_eq!(a, b, "a restored controller continues bit for bit");
+        c.reset(30.0);
+        assert!(c.state.past.is_empty());
     }
 
     fn track(c: &mut Controller, setpoints: &[f64], per: usize) -> Vec<(f64, f64)> {
@@ -1335,6 +1521,7 @@ mod tests {
             free.reset(25.0);
             let x = StepInput {
                 open_loop_a: 0.4,
+                latency_s: f64::NAN,
                 ..input(0.0, 0.04)
             };
             let (a, b) = (free.step(&x), capped.step(&x));
@@ -1378,6 +1565,7 @@ mod tests {
             let out = c.step(&StepInput {
                 preview: Preview::NONE,
                 open_loop_a: 0.5,
+                latency_s: f64::NAN,
                 ..input(0.03, 0.02)
             });
             if out.fault == Fault::OverTemperature {
@@ -1512,6 +1700,7 @@ mod tests {
                     resistance_ohm: r,
                     valid,
                     open_loop_a: ol,
+                    latency_s: f64::NAN,
                 });
                 prop_assert!(out.command_a == 0.0 || (out.command_a >= 0.0 && out.command_a <= s.u_max_a));
                 let cap = c.current_cap();

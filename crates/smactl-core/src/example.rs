@@ -25,6 +25,7 @@ pub fn input(strain: f64, setpoint: f64) -> StepInput {
         resistance_ohm: f64::NAN,
         valid: true,
         open_loop_a: 0.0,
+        latency_s: f64::NAN,
     }
 }
 

@@ -113,6 +113,7 @@ pub fn predict_record(
             resistance_ohm: p.resistance_ohm,
             valid: p.valid,
             open_loop_a: currents[k],
+            latency_s: f64::NAN,
         };
         let o = open.step(&x);
         let a = adaptive.step(&x);

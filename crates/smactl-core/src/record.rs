@@ -213,7 +213,7 @@ macro_rules! step_output {
 pub(crate) use step_output;
 
 /// The record's fields that the control step does not compute, in log order.
-pub const LOOP_FIELDS: [Field; 18] = [
+pub const LOOP_FIELDS: [Field; 19] = [
     loop_field(
         "t",
         Kind::Number,
@@ -258,6 +258,16 @@ pub const LOOP_FIELDS: [Field; 18] = [
         Topic::State,
         Source::Input,
         "measured strain, fraction (0.01 = 1 %)",
+    ),
+    loop_field(
+        "latency_s",
+        Kind::Number,
+        "s",
+        true,
+        Topic::State,
+        Source::Input,
+        "how old the strain reading was when used: a camera frame's capture time to this \
+         period (missing where not known: every other sensor)",
     ),
     loop_field(
         "setpoint",

@@ -205,6 +205,7 @@ fn plausible(k: usize) -> StepInput {
         resistance_ohm: 2.0,
         valid: true,
         open_loop_a: 0.3,
+        latency_s: f64::NAN,
     }
 }
 
@@ -330,6 +331,7 @@ proptest! {
                 resistance_ohm: r,
                 valid,
                 open_loop_a: ol,
+                latency_s: f64::NAN,
             };
             let out = c.step(&x);
             assert_safe(&c, &out)?;

@@ -60,8 +60,9 @@ impl PyController {
     }
 
     /// One control step; returns the command and the diagnostics (see `StepOutput`).
-    /// `preview`: the setpoints of the next periods (the MPC's reference over its horizon).
-    #[pyo3(signature = (strain, setpoint, resistance_ohm=f64::NAN, valid=true, open_loop_a=f64::NAN, preview=None))]
+    /// `preview`: the setpoints of the next periods (the MPC's reference over its horizon);
+    /// `latency_s`: how old the strain reading is (a camera's frame; NaN: not known).
+    #[pyo3(signature = (strain, setpoint, resistance_ohm=f64::NAN, valid=true, open_loop_a=f64::NAN, preview=None, latency_s=f64::NAN))]
     #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &mut self,
@@ -72,6 +73,7 @@ impl PyController {
         valid: bool,
         open_loop_a: f64,
         preview: Option<Vec<f64>>,
+        latency_s: f64,
     ) -> Result<Bound<'py, PyDict>> {
         let x = StepInput {
             preview: preview.map_or(Preview::NONE, |v| Preview::from_slice(&v)),
@@ -80,6 +82,7 @@ impl PyController {
             resistance_ohm,
             valid,
             open_loop_a,
+            latency_s,
         };
         let c = &mut self.inner;
         let (o, us) = py.detach(|| {
@@ -181,8 +184,9 @@ impl PyControllerBank {
 
     /// Steps every actuator. Arrays of length `len(bank)`; returns a dict of arrays (fault
     /// and mode as lists of codes). `preview`: a `(len(bank), P)` array of the next periods'
-    /// setpoints per actuator, NaN-padded (a row of NaN: no preview).
-    #[pyo3(signature = (strain, setpoint, resistance_ohm, valid, open_loop_a, preview=None))]
+    /// setpoints per actuator, NaN-padded (a row of NaN: no preview). `latency_s`: how old
+    /// each strain reading is (a camera's frame; None or NaN: not known).
+    #[pyo3(signature = (strain, setpoint, resistance_ohm, valid, open_loop_a, preview=None, latency_s=None))]
     #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &mut self,
@@ -193,8 +197,10 @@ impl PyControllerBank {
         valid: PyReadonlyArray1<'py, bool>,
         open_loop_a: PyReadonlyArray1<'py, f64>,
         preview: Option<PyReadonlyArray2<'py, f64>>,
+        latency_s: Option<PyReadonlyArray1<'py, f64>>,
     ) -> Result<Bound<'py, PyDict>> {
         let n = self.inner.len();
+        let latency = latency_s.as_ref().map(|a| a.as_slice()).transpose()?;
         let previews: Vec<Preview> = match &preview {
             None => vec![Preview::NONE; n],
             Some(p) => {
@@ -222,7 +228,8 @@ impl PyControllerBank {
             open_loop_a.as_slice()?,
         ];
         let valid = valid.as_slice()?;
-        if arrays.iter().any(|a| a.len() != n) || valid.len() != n {
+        let latency_ok = latency.map_or(true, |a| a.len() == n);
+        if arrays.iter().any(|a| a.len() != n) || valid.len() != n || !latency_ok {
             return Err(BindError::from(Error::InvalidInput(format!(
                 "every input array must have length {n}"
             ))));
@@ -235,6 +242,7 @@ impl PyControllerBank {
                 resistance_ohm: arrays[2][i],
                 valid: valid[i],
                 open_loop_a: arrays[3][i],
+                latency_s: latency.map_or(f64::NAN, |a| a[i]),
             })
             .collect();
         let ctrls = &mut self.inner;

@@ -47,6 +47,10 @@ class ActuatorSample:
     #: A PWM driver's measured supply voltage (V; nan where it is not measured): the loop then
     #: sends each duty corrected to it, so the wire gets the power the model planned.
     supply_v: float = math.nan
+    #: How old the strain is when this reading is read (s): a camera frame's capture time to
+    #: the read (nan where not known, every other sensor). The loop logs it and the controller
+    #: advances the strain over it (`latency_compensation`).
+    latency_s: float = math.nan
 
     @property
     def resistance_ohm(self) -> float:

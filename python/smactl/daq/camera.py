@@ -18,6 +18,7 @@ length_mm = 100.0                   # the wire's length
 strain_at_reference = 0.0           # the wire's strain at the reference (first good) frame
 fps = 60.0                          # device: requested; file/folder: replay rate
 exposure = 100                      # device: CAP_PROP_EXPOSURE (the driver's unit)
+delay_s = 0.0                       # synthetic: the frame shows the wire this long ago
 ```
 
 A device, file or folder is read and measured on its own thread (`smactl.camera.capture`);
@@ -25,24 +26,26 @@ each read takes the newest frame's strain, its time the frame's capture time on 
 backend's clock (the inner reading's time less the frame's age), so the loop's staleness check
 judges the frame's age, not its arrival: dropped frames and a camera that stopped make the
 reading stale like any sensor's. A bad frame (dots not found, blurred, jumped) is a NaN strain.
-`latency_s` holds each camera's last ready-minus-capture time. Capture sources run on the wall
-clock: the inner backend must be hardware (or the sim with `realtime = true`).
+Each reading's `latency_s` is its frame's age at the read (capture time to the read: what
+the loop logs and the controller compensates); the backend's `latency_s` holds each camera's
+last ready-minus-capture time (the processing). Capture sources run on the wall clock: the
+inner backend must be hardware (or the sim with `realtime = true`).
 
 `synthetic` renders the marker (`smactl.camera.synthetic`: the thesis's sensor, region and lens)
 at the inner wire's `strain_true` x length on every read and measures it, on the backend's own
 time (for simulated wires: the whole closed loop on camera strain): the slide is at the wire's
 length change (`strain_true` x length), dot 0 at the field's left at zero strain, so a 100 mm
 wire's strains from 0 to 0.045 are in the field; the reference is the first read's
-`strain_true`, and `strain_at_reference` is not used.
-
-Not yet: the latency in the log and the controller's prediction advanced by it; frames logged
-as `foxglove.CompressedImage`.
+`strain_true`, and `strain_at_reference` is not used. `delay_s` makes it a camera with a
+latency: each read renders the wire as it was `delay_s` earlier (the newest read at least that
+old; the first read's until there is one), and the reading's time and latency say so.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -77,6 +80,9 @@ class CameraSpec(BaseModel):
     fps: float | None = Field(None, gt=0, description="device: requested; file: replay rate")
     exposure: float | None = Field(None, description="device: CAP_PROP_EXPOSURE")
     max_jump_mm: float = Field(0.5, gt=0, description="a larger move between frames is bad")
+    delay_s: float = Field(
+        0.0, ge=0, le=10.0, description="synthetic: each frame shows the wire this long ago"
+    )
 
 
 class CameraOptions(InnerOptions):
@@ -108,6 +114,8 @@ class CameraBackend:
         self.specs = opts.cameras
         self._captures: dict[str, CameraCapture] = {}
         self._synthetic: dict[str, tuple[SyntheticCamera, MarkerTracker, float]] = {}
+        #: Per synthetic camera, the wire's (time, strain_true) not older than its delay.
+        self._seen: dict[str, deque[tuple[float, float]]] = {}
         self._trackers: dict[str, MarkerTracker] = {}
         self._frames = 0
         #: Each camera's last ready-minus-capture time (s).
@@ -177,7 +185,8 @@ class CameraBackend:
                 continue
             self.latency_s[name] = frame.latency_s
             strain = frame.strain + spec.strain_at_reference
-            actuators[name] = replace(reading, strain=strain, t=reading.t - (now - frame.t_capture))
+            age = now - frame.t_capture
+            actuators[name] = replace(reading, strain=strain, t=reading.t - age, latency_s=age)
         for name, (camera, tracker, first) in self._synthetic.items():
             reading = actuators.get(name)
             if reading is None or not math.isfinite(reading.strain_true):
@@ -186,15 +195,31 @@ class CameraBackend:
             if math.isnan(first):
                 first = reading.strain_true
                 self._synthetic[name] = (camera, tracker, first)
+            t_seen, strain_seen = self._delayed(name, reading.t, reading.strain_true, spec)
             t0 = time.perf_counter()
             self._frames += 1
             # The slide at the wire's length change: dot 0 at its place in the field at zero
             # strain, so the 100 mm wire's 0 to 0.045 stays in the 6.9 mm field.
-            position = reading.strain_true * spec.length_mm
+            position = strain_seen * spec.length_mm
             m = tracker.measure(camera.frame(position, seed=self._frames))
             self.latency_s[name] = time.perf_counter() - t0
-            actuators[name] = replace(reading, strain=m.strain + first)
+            actuators[name] = replace(
+                reading, strain=m.strain + first, t=t_seen, latency_s=reading.t - t_seen
+            )
         return replace(sample, actuators=actuators)
+
+    def _delayed(
+        self, name: str, t: float, strain_true: float, spec: CameraSpec
+    ) -> tuple[float, float]:
+        """The (time, strain_true) a synthetic camera with `delay_s` shows at `t`: the newest
+        seen at least `delay_s` before (the oldest while none is)."""
+        seen = self._seen.setdefault(name, deque())
+        seen.append((t, strain_true))
+        # A period's rounding must not make a whole-period delay one period longer.
+        due = t - spec.delay_s + 1e-9
+        while len(seen) > 1 and seen[1][0] <= due:
+            seen.popleft()
+        return seen[0]
 
     def command(self, currents: Mapping[str, float]) -> None:
         """To the inner backend."""

@@ -445,6 +445,7 @@ class ControlLoop:
         n = len(self.names)
         strain = np.full(n, np.nan)
         res = np.full(n, np.nan)
+        latency = np.full(n, np.nan)
         valid = np.zeros(n, dtype=bool)
         readings: list[ActuatorSample | None] = [None] * n
         why: list[Refusal | None] = [None] * n
@@ -452,7 +453,7 @@ class ControlLoop:
             a = sample.actuators.get(name) if sample else None
             readings[i] = a
             if a is not None:
-                strain[i], res[i] = a.strain, a.resistance_ohm
+                strain[i], res[i], latency[i] = a.strain, a.resistance_ohm, a.latency_s
             why[i] = self._check(i, a, t_now)
             valid[i] = why[i] is None
             if not valid[i]:  # a refused reading's V/I must not reach the thermal estimate
@@ -471,7 +472,9 @@ class ControlLoop:
             preview = np.full((n, width), np.nan)
             for i, pv in enumerate(previews):
                 preview[i, : len(pv)] = pv
-        out = self.bank.step(strain, setp, res, valid, open_loop, preview)
+        # Only a camera's readings know their latency: without one the step is as before.
+        lat = latency if np.isfinite(latency).any() else None
+        out = self.bank.step(strain, setp, res, valid, open_loop, preview, lat)
         commands = {nm: float(out["command_a"][i]) for i, nm in enumerate(self.names)}
         for i, check in enumerate(self.verify):
             if check is not None:
@@ -488,6 +491,7 @@ class ControlLoop:
                 "valid": bool(valid[i]),
                 "open_loop_a": float(open_loop[i]),
                 "resistance_ohm": float(res[i]),
+                "latency_s": float(latency[i]),
             }
             if previews[i]:
                 inputs["setpoint_preview"] = list(previews[i])

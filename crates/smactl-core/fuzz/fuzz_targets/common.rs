@@ -32,6 +32,7 @@ pub fn drive(c: &mut Controller) {
             resistance_ohm: 2.0,
             valid: true,
             open_loop_a: 0.3,
+            latency_s: f64::NAN,
         };
         check_step(c, &x);
     }

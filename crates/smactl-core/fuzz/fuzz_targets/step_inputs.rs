@@ -27,6 +27,7 @@ fuzz_target!(|data: &[u8]| {
             resistance_ohm: w[2],
             valid: w[4].is_sign_positive(),
             open_loop_a: w[3],
+            latency_s: f64::NAN,
         };
         common::check_step(&mut c, &x);
     }
