@@ -1,19 +1,23 @@
 """The staircase (`steps` experiment) closed on camera strain against the same closed on the
 simulated wire's direct strain measurement: the ANPMPC on the package's default model, the same
 wire and seed, the camera's strain from frames of the synthetic camera (`smactl.daq.camera`,
-`source = "synthetic"`) rendered at the wire's true strain and measured.
+`source = "synthetic"`) rendered at the wire's true strain and measured; then with the camera
+late by `--delays` periods (`delay_s`: each frame shows the wire that long ago, its age given to
+the controller as `latency_s`), with the controller's latency compensation on and off.
 
-    python benches/camera_closed_loop.py [--duration 300]
+    python benches/camera_closed_loop.py [--duration 300] [--delays 1,2]
 
-Prints the tracking RMS (strain_true against the setpoint, after the 10 s lead-in) of both and
-their ratio. The direct strain is the sim's measurement model (white 4e-4 plus a 1e-4 quantum:
-docs/plant.md); the camera's has its own (rendered sensor noise through the centroids). Each
-camera period renders a 1032 x 250 frame (about 20 ms): 300 s of experiment is 10,000 frames.
+Prints the tracking RMS (strain_true against the setpoint, after the 10 s lead-in) of each and
+its ratio to the direct strain's. The direct strain is the sim's measurement model (white 4e-4
+plus a 1e-4 quantum: docs/plant.md); the camera's has its own (rendered sensor noise through
+the centroids). Each camera period renders a 1032 x 250 frame (about 20 ms): 300 s of
+experiment is 10,000 frames.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
 from dataclasses import replace
@@ -31,17 +35,21 @@ from smactl.runner import ActuatorSpec, ControlLoop
 MODEL = Path(__file__).resolve().parent.parent / "python/smactl/data/default_model.json"
 
 
-def run(camera: bool, duration: float) -> float:
-    """Tracking RMS of one run (after the lead-in)."""
+def run(camera: bool, duration: float, delay: int = 0, compensate: bool = True) -> float:
+    """Tracking RMS of one run (after the lead-in); `delay`: the camera's latency in periods."""
     model = load_model(MODEL)
     lo, hi = identified_range(model)
-    settings = f'{{"u_min_a": {lo}, "u_max_a": {hi}}}'
+    settings = json.dumps({"u_min_a": lo, "u_max_a": hi, "latency_compensation": compensate})
     exp = define("steps", lo, hi)
     hot, cold = strain_range(model)
     wire = PlantConfig.of("flexinol_90c").with_drive(model.thermal.input, model.thermal.supply_v)
     sim = SimBackend({ACTUATOR: replace(wire, seed=1)})
     backend = (
-        CameraBackend(cameras={ACTUATOR: {"source": "synthetic"}}, backend=sim) if camera else sim
+        CameraBackend(
+            cameras={ACTUATOR: {"source": "synthetic", "delay_s": delay * TS}}, backend=sim
+        )
+        if camera
+        else sim
     )
     backend.open([ACTUATOR])
     spec = ActuatorSpec(ACTUATOR, model.to_json(), settings, "default", "mpc")
@@ -63,14 +71,26 @@ def run(camera: bool, duration: float) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=300.0, help="seconds of the experiment")
+    ap.add_argument("--delays", default="1,2", help="the late camera's delays, periods (comma)")
     args = ap.parse_args()
-    out = {}
-    for camera in (False, True):
+    delays = [int(d) for d in args.delays.split(",") if d.strip()]
+    cases = [("direct strain", False, 0, True), ("camera strain", True, 0, True)]
+    for d in delays:
+        cases += [
+            (f"camera {d} periods late, {c}", True, d, c == "compensated")
+            for c in ("uncompensated", "compensated")
+        ]
+    direct = math.nan
+    print(f"core {_core.__version__}, {args.duration:g} s of the staircase")
+    for name, camera, delay, compensate in cases:
         t0 = time.perf_counter()
-        out[camera] = run(camera, args.duration)
-        name = "camera strain" if camera else "direct strain"
-        print(f"{name}: tracking RMS {out[camera]:.2e} ({time.perf_counter() - t0:.0f} s)")
-    print(f"camera / direct: {out[True] / out[False]:.2f} (core {_core.__version__})")
+        rms = run(camera, args.duration, delay, compensate)
+        direct = rms if not camera else direct
+        print(
+            f"{name}: tracking RMS {rms:.3e}, {rms / direct:.2f} x direct "
+            f"({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

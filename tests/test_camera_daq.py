@@ -7,7 +7,9 @@ refusals."""
 
 from __future__ import annotations
 
+import base64
 import json
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -16,7 +18,10 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
+from daemon_helpers import DaemonProc, make_config, sim_actuator
+from daemon_logs import only_log, validate_all
 from smactl import _core, experiments
 from smactl.camera.calibration import Calibration
 from smactl.camera.lens import THESIS_LENS
@@ -25,10 +30,18 @@ from smactl.daq.base import DaqError
 from smactl.daq.camera import CameraBackend
 from smactl.daq.plugins import create_backend, validate_options
 from smactl.daq.sim import PlantConfig, SimBackend
-from smactl.mcaplog import LogAttachment, McapLogger, encode_message, run_metadata, validate_log
+from smactl.mcaplog import (
+    LogAttachment,
+    McapLogger,
+    encode_message,
+    read_log,
+    run_metadata,
+    validate_log,
+)
 from smactl.replay import replay
 from smactl.runlog import RunData
 from smactl.runner import ActuatorSpec, ControlLoop
+from smactl.runner.messages import camera_messages
 
 MODEL = Path(__file__).parent.parent / "python" / "smactl" / "data" / "default_model.json"
 TS = 0.03
@@ -175,3 +188,93 @@ def test_refusals_name_the_camera(tmp_path: Path) -> None:
         CameraBackend("sim", {}, {"v": {"source": "synthetic"}}).open(["w"])
     problems = validate_options(CameraBackend, {"cameras": {"w": {"source": "x", "fps": -1}}})
     assert [str(p) for p in problems] and "fps" in str(problems[0])
+
+
+def test_frames_and_markers_go_to_the_log_as_foxglove_images(tmp_path: Path) -> None:
+    spec = {"source": "synthetic", "log_frames_every": 3}
+    daq = CameraBackend(cameras={"w": spec})
+    daq.open(["w"])
+    path = tmp_path / "camera.mcap"
+    logger = McapLogger(path, run=run_metadata("sim"))
+    log = experiments.lossless(logger)
+    for k in range(7):
+        sample = daq.read()
+        (frame,) = sample.cameras["w"]
+        assert frame.ok and frame.index == k and (frame.image is not None) == (k % 3 == 0)
+        for topic, msg in camera_messages("w", frame, k * TS, 0.0):
+            log(topic, msg)
+        daq.advance(TS)
+    daq.close()
+    logger.close()
+    assert validate_log(path) == 7 + 3
+    with open(path, "rb") as f:
+        got = [(s.name, c.topic, json.loads(m.data)) for s, c, m in make_reader(f).iter_messages()]
+    images = [m for name, topic, m in got if name == "foxglove.CompressedImage"]
+    markers = [m for _, topic, m in got if topic == "/camera/w/markers"]
+    assert [m["frame"] for m in markers] == list(range(7)) and len(images) == 3
+    assert all(m["ok"] and len(m["dots_px"]) == 4 and "reason" not in m for m in markers)
+    # The dots 1 mm apart at 150 px/mm, the tracked one still (the wire is cold).
+    x0, y0, x1, y1 = markers[-1]["dots_px"]
+    assert math.hypot(x1 - x0, y1 - y0) == pytest.approx(150, rel=0.02)
+    assert abs(markers[-1]["displacement_mm"]) < 1e-3
+    first = images[0]
+    assert first["format"] == "jpeg" and first["frame_id"] == "camera/w"
+    assert first["timestamp"] == {"sec": 0, "nsec": 0}
+    assert images[1]["timestamp"]["nsec"] == pytest.approx(3 * TS * 1e9, abs=1)
+    pixels = cv2.imdecode(np.frombuffer(base64.b64decode(first["data"]), np.uint8), 0)
+    assert pixels.shape == (250, 1032)
+    # Off by default: no image, still the markers.
+    daq = CameraBackend(cameras={"w": {"source": "synthetic"}})
+    daq.open(["w"])
+    (frame,) = daq.read().cameras["w"]
+    daq.close()
+    assert [t for t, _ in camera_messages("w", frame, 0.0, 0.0)] == ["/camera/w/markers"]
+
+
+def test_the_daemon_logs_a_late_cameras_markers_frames_and_latency(
+    tmp_path: Path, sockdir: Path, model_file: Path
+) -> None:
+    """`smactl run` (a subprocess) on the camera backend around the sim: a synthetic camera two
+    periods late, every 10th frame logged; the log read back with the mcap library."""
+    sock = sockdir / "s.sock"
+    camera = {"source": "synthetic", "delay_s": 0.2, "log_frames_every": 5}
+    cfg = make_config(
+        tmp_path / "smactl.toml",
+        socket_path=sock,
+        log_dir=tmp_path / "logs",
+        actuators=[sim_actuator(model_file)],
+        backend="camera",
+        options={"inner": "sim", "cameras": {"wire1": camera}},
+        period_s=0.1,
+    )
+    d = DaemonProc(cfg, sock)
+    try:
+        d.wait_ready()
+        d.wait_until(2.0)
+    finally:
+        code = d.stop()
+    assert code == 0, d.stderr
+    log = read_log(only_log(tmp_path / "logs"))
+    validate_all(log)
+    states = log.topic("/sma/wire1/state")
+    markers = log.topic("/camera/wire1/markers")
+    images = log.topic("/camera/wire1/image")
+    # (The first period may come late, the frame rendered before it judged stale by then.)
+    assert len(states) >= 15 and all(s["valid"] for s in states if s["t"] >= 0.2), states
+    # One marker per frame rendered, the first before the run's first period (its time < 0).
+    frames = [m["frame"] for m in markers]
+    assert frames == list(range(frames[0], frames[0] + len(frames))) and len(frames) >= 15
+    assert all(m["ok"] for m in markers)
+    # Each period's frame shows the wire 0.2 s before (once the run is that old), the state
+    # says so in its latency, the markers in their capture time.
+    late = [(s["t"], s["latency_s"]) for s in states if s["t"] >= 0.2]
+    assert [lat for _, lat in late] == pytest.approx([0.2] * len(late), abs=1e-9)
+    on_time = [m for m in markers if m["t"] >= 0.2]
+    assert all(m["t"] - m["t_capture"] == pytest.approx(0.2, abs=1e-9) for m in on_time)
+    # Every 5th frame's image, stamped with its capture time.
+    stamps = [i["timestamp"]["sec"] + 1e-9 * i["timestamp"]["nsec"] for i in images]
+    chosen = [max(m["t_capture"], 0.0) for m in markers if m["frame"] % 5 == 0]
+    assert stamps == pytest.approx(chosen, abs=1e-9) and len(images) >= 3
+    pixels = cv2.imdecode(np.frombuffer(base64.b64decode(images[-1]["data"]), np.uint8), 0)
+    assert pixels.shape == (250, 1032)
+    assert log.schemas["foxglove.CompressedImage"]["properties"]["data"]["contentEncoding"]

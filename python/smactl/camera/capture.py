@@ -59,6 +59,10 @@ class CaptureSettings:
     timeout_s: float = 1.0
     keep: int = 1024
     live: bool = False
+    #: Every this many frames (from the first) the sample carries the frame compressed (0:
+    #: never), in `image_format` (`jpeg` or `png`).
+    image_every: int = 0
+    image_format: str = "jpeg"
 
     def kind(self) -> str:
         """`device`, `folder` or `file`."""
@@ -81,11 +85,41 @@ class CameraSample:
     ok: bool
     reason: str
     dropped: int
+    #: The dots' undistorted centroids in the region's pixels (x0, y0, x1, y1), NaN if not found.
+    dots_px: tuple[float, float, float, float] = (math.nan,) * 4
+    #: The frame compressed (`CaptureSettings.image_every`), else None.
+    image: bytes | None = None
 
     @property
     def latency_s(self) -> float:
         """Ready minus captured."""
         return self.t_ready - self.t_capture
+
+
+def chosen(index: int, every: int) -> bool:
+    """True if frame `index` is one of every `every`th (from frame 0) kept as an image (0:
+    none)."""
+    return every > 0 and index % every == 0
+
+
+def encode_frame(frame: NDArray[np.uint8], fmt: str) -> bytes:
+    """A frame compressed as `jpeg` (quality 90) or `png` (CameraError for another format)."""
+    cv = cv2()
+    if fmt == "jpeg":
+        ok, buf = cv.imencode(".jpg", frame, [cv.IMWRITE_JPEG_QUALITY, 90])
+    elif fmt == "png":
+        ok, buf = cv.imencode(".png", frame, [cv.IMWRITE_PNG_COMPRESSION, 3])
+    else:
+        raise CameraError(f"image format {fmt!r}: jpeg or png expected")
+    if not ok:
+        raise CameraError(f"the frame could not be compressed as {fmt}")
+    return bytes(buf.tobytes())
+
+
+def dots(points: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """The two dots' (x, y) rows as (x0, y0, x1, y1)."""
+    p = np.asarray(points, dtype=float).reshape(-1)
+    return (float(p[0]), float(p[1]), float(p[2]), float(p[3]))
 
 
 class ClockMap:
@@ -213,17 +247,22 @@ class CameraCapture:
 
     def _measure(self, frame: NDArray[np.uint8], index: int, t_capture: float) -> None:
         m = self.tracker.measure(frame)
+        ready = self.clock()
         self.frames += 1
+        every = self.settings.image_every
+        image = encode_frame(frame, self.settings.image_format) if chosen(index, every) else None
         self._publish(
             CameraSample(
                 index,
                 t_capture,
-                self.clock(),
+                ready,
                 m.strain,
                 m.displacement_mm,
                 m.ok,
                 m.reason,
                 self.dropped,
+                dots(m.dots_px),
+                image,
             )
         )
 

@@ -483,6 +483,12 @@ class ActuatorConfig(_Section):
         description="`[actuator.correction]`: the output correction and the lost-model test, "
         'passed to the core (e.g. mode = "trend", lost_window = 300, lost_ratio = 4.0).',
     )
+    latency_compensation: bool = Field(
+        True,
+        description="Advance a late strain reading (a camera's frame, its `latency_s`) over its "
+        "delay by the model's predicted change (docs/camera.md); false: take it as the strain "
+        "now. No effect where the latency is not known (every other sensor).",
+    )
 
     def estimate_limit_c(self) -> float:
         """Where the estimated temperature is cut: `temp_max_c - temp_margin_c`."""

@@ -108,6 +108,8 @@ def actuator_patch(
         patch["pid"] = dict(act.pid)
     if act.correction:
         patch["correction"] = dict(act.correction)
+    if not act.latency_compensation:  # (the default left out: the settings as before it)
+        patch["latency_compensation"] = False
     return preset, patch
 
 

@@ -74,16 +74,40 @@ class BridgeSample:
 
 
 @dataclass(frozen=True, slots=True)
+class CameraFrame:
+    """One camera frame measured (the `camera` backend, `smactl.daq.camera`): its capture
+    time (backend time, s), its number and the frames dropped before it, whether the marker was
+    found (else `reason`), the dots' undistorted centroids in the region's pixels `(x0, y0, x1,
+    y1)` (NaN where not found), the tracked dot's displacement (mm) and the strain, the time
+    it took to measure (ready minus capture, s), and on the frames chosen for the log the
+    frame itself, compressed (`image`, in `image_format`: `jpeg` or `png`)."""
+
+    t_capture: float
+    index: int
+    ok: bool
+    reason: str
+    displacement_mm: float
+    strain: float
+    dots_px: tuple[float, float, float, float]
+    dropped: int = 0
+    processing_s: float = math.nan
+    image: bytes | None = None
+    image_format: str = ""
+
+
+@dataclass(frozen=True, slots=True)
 class Sample:
     """Everything a backend measured since the previous `read()`.
 
     `actuators` holds the latest reading per actuator; `sensors` every bridge sample per sensor
-    channel since the previous read (sensors run faster than the control loop).
+    channel since the previous read (sensors run faster than the control loop); `cameras`
+    every camera frame measured since the previous read, per actuator (the `camera` backend).
     """
 
     t: float
     actuators: Mapping[str, ActuatorSample]
     sensors: Mapping[str, Sequence[BridgeSample]] = field(default_factory=dict)
+    cameras: Mapping[str, Sequence[CameraFrame]] = field(default_factory=dict)
 
 
 @runtime_checkable

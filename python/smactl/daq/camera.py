@@ -19,6 +19,8 @@ strain_at_reference = 0.0           # the wire's strain at the reference (first 
 fps = 60.0                          # device: requested; file/folder: replay rate
 exposure = 100                      # device: CAP_PROP_EXPOSURE (the driver's unit)
 delay_s = 0.0                       # synthetic: the frame shows the wire this long ago
+log_frames_every = 0                # the daemon logs every Nth frame on /camera/ID/image (0: none)
+log_frames_format = "jpeg"          # or "png"
 ```
 
 A device, file or folder is read and measured on its own thread (`smactl.camera.capture`);
@@ -37,8 +39,15 @@ time (for simulated wires: the whole closed loop on camera strain): the slide is
 length change (`strain_true` x length), dot 0 at the field's left at zero strain, so a 100 mm
 wire's strains from 0 to 0.045 are in the field; the reference is the first read's
 `strain_true`, and `strain_at_reference` is not used. `delay_s` makes it a camera with a
-latency: each read renders the wire as it was `delay_s` earlier (the newest read at least that
-old; the first read's until there is one), and the reading's time and latency say so.
+latency: each read renders the wire as it was `delay_s` earlier (interpolated between the reads
+around then; the first read's until the reads reach back that far), and the reading's time and
+latency say so.
+
+Every frame measured since the last read is in the sample's `cameras` (`CameraFrame`: capture
+time on the backend's clock, the dots, the displacement, good or bad and why), which the daemon
+logs on `/camera/ID/markers`; every `log_frames_every`th frame also carries the frame
+compressed, logged on `/camera/ID/image` as `foxglove.CompressedImage` (off by default: a
+1032 x 250 JPEG is about 10-30 kB, so every frame at 33 Hz would be a few GB an hour).
 """
 
 from __future__ import annotations
@@ -49,17 +58,24 @@ from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from smactl.camera.calibration import load_calibration
-from smactl.camera.capture import CameraCapture, CaptureSettings
+from smactl.camera.capture import (
+    CameraCapture,
+    CameraSample,
+    CaptureSettings,
+    chosen,
+    dots,
+    encode_frame,
+)
 from smactl.camera.lens import THESIS_LENS, Lens, Roi
 from smactl.camera.marker import MarkerSettings, MarkerTracker
 from smactl.camera.opencv import CameraError
 from smactl.camera.synthetic import Marker, SyntheticCamera
-from smactl.daq.base import DaqBackend, DaqError, Sample
+from smactl.daq.base import CameraFrame, DaqBackend, DaqError, Sample
 from smactl.daq.fault import InnerOptions
 from smactl.daq.plugins import create_backend
 
@@ -83,6 +99,10 @@ class CameraSpec(BaseModel):
     delay_s: float = Field(
         0.0, ge=0, le=10.0, description="synthetic: each frame shows the wire this long ago"
     )
+    log_frames_every: int = Field(
+        0, ge=0, description="log every Nth frame as foxglove.CompressedImage (0: none)"
+    )
+    log_frames_format: Literal["jpeg", "png"] = Field("jpeg", description="the logged frames'")
 
 
 class CameraOptions(InnerOptions):
@@ -159,9 +179,14 @@ class CameraBackend:
                     f"backend {type(self.inner).__name__} on simulated time (use a hardware "
                     "backend, the sim with realtime = true, or source = synthetic)"
                 )
-            capture = CameraCapture(
-                CaptureSettings(spec.source, fps=spec.fps, exposure=spec.exposure), tracker
+            settings = CaptureSettings(
+                spec.source,
+                fps=spec.fps,
+                exposure=spec.exposure,
+                image_every=spec.log_frames_every,
+                image_format=spec.log_frames_format,
             )
+            capture = CameraCapture(settings, tracker)
             try:
                 capture.start()
             except CameraError as e:
@@ -173,9 +198,15 @@ class CameraBackend:
         """The inner sample with the cameras' strains (and their frames' times)."""
         sample = self.inner.read()
         actuators = dict(sample.actuators)
+        frames: dict[str, list[CameraFrame]] = {}
         now = time.monotonic()
         for name, capture in self._captures.items():
             reading = actuators.get(name)
+            # Every frame since the last read, its capture time on the backend's clock.
+            shift = (reading.t if reading is not None else sample.t) - now
+            frames[name] = [
+                _frame(s, s.t_capture + shift, self.specs[name]) for s in capture.drain()
+            ]
             if reading is None:
                 continue
             frame = capture.latest()
@@ -201,25 +232,48 @@ class CameraBackend:
             # The slide at the wire's length change: dot 0 at its place in the field at zero
             # strain, so the 100 mm wire's 0 to 0.045 stays in the 6.9 mm field.
             position = strain_seen * spec.length_mm
-            m = tracker.measure(camera.frame(position, seed=self._frames))
+            image = camera.frame(position, seed=self._frames)
+            m = tracker.measure(image)
             self.latency_s[name] = time.perf_counter() - t0
             actuators[name] = replace(
                 reading, strain=m.strain + first, t=t_seen, latency_s=reading.t - t_seen
             )
-        return replace(sample, actuators=actuators)
+            index = self._frames - 1
+            keep = chosen(index, spec.log_frames_every)
+            frames[name] = [
+                CameraFrame(
+                    t_seen,
+                    index,
+                    m.ok,
+                    m.reason,
+                    m.displacement_mm,
+                    m.strain + first,
+                    dots(m.dots_px),
+                    processing_s=self.latency_s[name],
+                    image=encode_frame(image, spec.log_frames_format) if keep else None,
+                    image_format=spec.log_frames_format if keep else "",
+                )
+            ]
+        return replace(sample, actuators=actuators, cameras={**sample.cameras, **frames})
 
     def _delayed(
         self, name: str, t: float, strain_true: float, spec: CameraSpec
     ) -> tuple[float, float]:
-        """The (time, strain_true) a synthetic camera with `delay_s` shows at `t`: the newest
-        seen at least `delay_s` before (the oldest while none is)."""
+        """The (time, strain_true) a synthetic camera with `delay_s` shows at `t`: the wire at
+        `t - delay_s`, interpolated between the reads around it (a camera captures whether or
+        not the loop reads: a late period does not make the frame older); the first read's
+        while the reads do not reach back that far."""
         seen = self._seen.setdefault(name, deque())
         seen.append((t, strain_true))
-        # A period's rounding must not make a whole-period delay one period longer.
-        due = t - spec.delay_s + 1e-9
-        while len(seen) > 1 and seen[1][0] <= due:
+        # A period's rounding must not put a whole-period delay between the wrong two reads.
+        due = t - spec.delay_s
+        while len(seen) > 2 and seen[1][0] <= due + 1e-9:
             seen.popleft()
-        return seen[0]
+        (t0, y0), (t1, y1) = seen[0], seen[min(1, len(seen) - 1)]
+        if t0 > due + 1e-9 or t1 <= t0:
+            return t0, y0
+        w = min(max((due - t0) / (t1 - t0), 0.0), 1.0)
+        return due, y0 + w * (y1 - y0)
 
     def command(self, currents: Mapping[str, float]) -> None:
         """To the inner backend."""
@@ -235,3 +289,20 @@ class CameraBackend:
             capture.stop()
         self._captures.clear()
         self.inner.close()
+
+
+def _frame(s: CameraSample, t_capture: float, spec: CameraSpec) -> CameraFrame:
+    """A captured frame's sample as the backend reports it (`t_capture` on its clock)."""
+    return CameraFrame(
+        t_capture,
+        s.index,
+        s.ok,
+        s.reason,
+        s.displacement_mm,
+        s.strain + spec.strain_at_reference,
+        s.dots_px,
+        s.dropped,
+        s.latency_s,
+        s.image,
+        spec.log_frames_format if s.image is not None else "",
+    )

@@ -25,6 +25,8 @@ from smactl.mcaplog.run import LogAttachment, run_log_path, run_metadata, smactl
 from smactl.mcaplog.schemas import (
     ACTUATOR_CONTROL,
     ACTUATOR_STATE,
+    CAMERA_IMAGE,
+    CAMERA_MARKERS,
     COMMAND,
     EVENT,
     LOOP,
@@ -42,6 +44,8 @@ from smactl.mcaplog.writer import McapLogger
 __all__ = [
     "ACTUATOR_CONTROL",
     "ACTUATOR_STATE",
+    "CAMERA_IMAGE",
+    "CAMERA_MARKERS",
     "COMMAND",
     "EVENT",
     "LOOP",

@@ -124,6 +124,62 @@ SENSOR_FORCE = _schema(
     ["t", "drift_compensated"],
 )
 
+CAMERA_MARKERS = _schema(
+    "smactl.CameraMarkers",
+    "One camera frame measured (thesis section 2.6): the two dots found, the tracked dot's "
+    "displacement and the strain, or why the frame is a bad sample.",
+    {
+        "t": {
+            "type": "number",
+            "description": "the period it was read in, seconds since the run began",
+        },
+        "t_capture": _number("when the frame was captured, seconds since the run began"),
+        "frame": {"type": "integer", "description": "the frame's number from the camera's first"},
+        "ok": {"type": "boolean", "description": "the marker was found (false: a bad sample)"},
+        "reason": {
+            "type": "string",
+            "description": "why the frame is a bad sample (left out if ok)",
+        },
+        "dots_px": {
+            "type": "array",
+            "items": {"type": "number"},
+            "description": "the dots' undistorted centroids in the region's pixels [x0, y0, x1, "
+            "y1] (null where not found)",
+        },
+        "displacement_mm": _number("the tracked dot's displacement from the reference, mm"),
+        "strain": _number("the strain it gives, fraction (left out on a bad sample)"),
+        "processing_s": _number("the frame's measurement time (ready minus capture), s"),
+        "dropped": {"type": "integer", "description": "frames dropped before it, from the start"},
+    },
+    ["t", "t_capture", "frame", "ok"],
+)
+_TIME = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+    "description": "the frame's capture time since the run began",
+}
+CAMERA_IMAGE = _schema(
+    "foxglove.CompressedImage",
+    "A compressed image (Foxglove's schema; `t`: the period it was read in, s since the run "
+    "began).",
+    {
+        "t": _T,
+        "timestamp": _TIME,
+        "frame_id": {"type": "string", "description": "the camera: camera/ID"},
+        "data": {
+            "type": "string",
+            "contentEncoding": "base64",
+            "description": "Compressed image data",
+        },
+        "format": {"type": "string", "description": "Image format: jpeg or png"},
+    },
+    ["t", "timestamp", "frame_id", "data", "format"],
+)
+
 
 def extended_schema(
     base: dict[str, Any],
@@ -152,6 +208,8 @@ TOPICS: list[tuple[re.Pattern[str], dict[str, Any]]] = [
     (re.compile(r"^/events$"), EVENT),
     (re.compile(r"^/commands$"), COMMAND),
     (re.compile(rf"^/sensor/{_NAME}/force$"), SENSOR_FORCE),
+    (re.compile(rf"^/camera/{_NAME}/markers$"), CAMERA_MARKERS),
+    (re.compile(rf"^/camera/{_NAME}/image$"), CAMERA_IMAGE),
 ]
 SCHEMAS: dict[str, dict[str, Any]] = {s["title"]: s for _, s in TOPICS}
 

@@ -7,7 +7,8 @@ This is the single loop body behind `smactl run` (the daemon paces it on a monot
 - `loop`: `ControlLoop`, the period and the DAQ's failures.
 - `checks`: what a reading must pass before a controller may use it (stale, clock, frozen,
   range), `ActuatorSpec` and the limits from the controller settings.
-- `messages`: the state and control messages from the record's one definition.
+- `messages`: the state and control messages from the record's one definition; a camera
+  frame's markers and image messages.
 - `latch`: a latched fault (code, detail, when), held until a person clears it.
 - `verify`: the heater check (the wire must follow the model's expected change).
 

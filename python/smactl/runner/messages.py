@@ -1,15 +1,17 @@
 """The `/sma/ID/state` and `/sma/ID/control` messages of one period, built from the record's
-one definition (`smactl.record`)."""
+one definition (`smactl.record`); a camera frame's `/camera/ID/markers` and, when it carries
+one, its image on `/camera/ID/image` (`foxglove.CompressedImage`)."""
 
 from __future__ import annotations
 
+import base64
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from smactl import record
-from smactl.daq.base import ActuatorSample
+from smactl.daq.base import ActuatorSample, CameraFrame
 
 
 @dataclass(frozen=True)
@@ -54,3 +56,40 @@ class MessagePlan:
 
 STATE = MessagePlan.of("state")
 CONTROL = MessagePlan.of("control")
+
+
+def camera_messages(
+    name: str, frame: CameraFrame, t: float, offset: float
+) -> Iterator[tuple[str, dict[str, Any]]]:
+    """The log messages of camera `name`'s `frame` read in the period at `t` (s since the run
+    began; `offset`: the backend time the run began at): its markers and, if it carries one,
+    its image (the timestamp its capture time since the run began, from 0)."""
+    t_capture = frame.t_capture - offset
+    yield (
+        f"/camera/{name}/markers",
+        {
+            "t": t,
+            "t_capture": t_capture,
+            "frame": frame.index,
+            "ok": frame.ok,
+            "reason": frame.reason or None,
+            "dots_px": list(frame.dots_px),
+            "displacement_mm": frame.displacement_mm,
+            "strain": frame.strain,
+            "processing_s": frame.processing_s,
+            "dropped": frame.dropped,
+        },
+    )
+    if frame.image is None:
+        return
+    ns = max(round(t_capture * 1e9), 0) if math.isfinite(t_capture) else 0
+    yield (
+        f"/camera/{name}/image",
+        {
+            "t": t,
+            "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+            "frame_id": f"camera/{name}",
+            "data": base64.b64encode(frame.image).decode("ascii"),
+            "format": frame.image_format,
+        },
+    )

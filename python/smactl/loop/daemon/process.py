@@ -53,6 +53,7 @@ from smactl.mcaplog import McapLogger, run_log_path, run_metadata
 from smactl.mcaplog.private import make_dirs
 from smactl.runner import FAULT_CODES, ControlLoop
 from smactl.runner.latch import Latch
+from smactl.runner.messages import camera_messages
 from smactl.sensing.channel import SensorChannel
 
 #: Seconds between status snapshots for `smactl status`.
@@ -512,14 +513,22 @@ class Daemon:
                 self.backend.command(dict.fromkeys(self.config.actuator_names(), 0.0))
 
     def _log_sensors(self) -> None:
-        """Every bridge sample of this period through its channel's chain, to the log."""
+        """Every bridge sample of this period through its channel's chain, and every camera
+        frame measured (`/camera/ID/markers`, the chosen frames on `/camera/ID/image`), to the
+        log."""
         assert self.loop and self.log
         sample = self.loop.last_sample
-        if sample is None or not sample.sensors or sample is self._sensor_sample:
+        if sample is None or sample is self._sensor_sample:
             return  # (the same sample again: a period that failed before its read)
+        if not sample.sensors and not sample.cameras:
+            return
         self._sensor_sample = sample
         t = self.loop.t_last
         offset = self.loop.t0 or 0.0
+        for name, frames in sample.cameras.items():
+            for frame in frames:
+                for topic, msg in camera_messages(name, frame, t, offset):
+                    self.log.log(topic, msg)
         for name, samples in sample.sensors.items():
             channel = self.channels.get(name)
             if channel is None:  # a backend reporting a channel nobody configured
