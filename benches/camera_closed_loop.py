@@ -8,10 +8,11 @@ the controller as `latency_s`), with the controller's latency compensation on an
     python benches/camera_closed_loop.py [--duration 300] [--delays 1,2]
 
 Prints the tracking RMS (strain_true against the setpoint, after the 10 s lead-in) of each and
-its ratio to the direct strain's. The direct strain is the sim's measurement model (white 4e-4
-plus a 1e-4 quantum: docs/plant.md); the camera's has its own (rendered sensor noise through
-the centroids). Each camera period renders a 1032 x 250 frame (about 20 ms): 300 s of
-experiment is 10,000 frames.
+its ratio to the direct strain's, and the RMS of the controller's one-step prediction of the
+strain now (`strain_pred`) against the wire's true strain now. The direct strain is the
+sim's measurement model (white 4e-4 plus a 1e-4 quantum: docs/plant.md); the camera's has its
+own (rendered sensor noise through the centroids). Each camera period renders a 1032 x 250
+frame (about 20 ms): 300 s of experiment is 10,000 frames.
 """
 
 from __future__ import annotations
@@ -35,8 +36,12 @@ from smactl.runner import ActuatorSpec, ControlLoop
 MODEL = Path(__file__).resolve().parent.parent / "python/smactl/data/default_model.json"
 
 
-def run(camera: bool, duration: float, delay: int = 0, compensate: bool = True) -> float:
-    """Tracking RMS of one run (after the lead-in); `delay`: the camera's latency in periods."""
+def run(
+    camera: bool, duration: float, delay: int = 0, compensate: bool = True
+) -> tuple[float, float]:
+    """Tracking RMS of one run (after the lead-in) and the RMS of the controller's one-step
+    prediction of the strain now against the wire's true strain now; `delay`: the camera's
+    latency in periods."""
     model = load_model(MODEL)
     lo, hi = identified_range(model)
     settings = json.dumps({"u_min_a": lo, "u_max_a": hi, "latency_compensation": compensate})
@@ -57,24 +62,30 @@ def run(camera: bool, duration: float, delay: int = 0, compensate: bool = True) 
     ahead = len(loop.preview_times(ACTUATOR, 0.0))
     n = round(min(exp.duration_s, duration) / TS)
     targets = [hot + exp.reference(k * TS) * (cold - hot) for k in range(n + ahead)]
-    errors = []
+    errors, predicted = [], []
     for k in range(n):
         loop.set_setpoint(ACTUATOR, targets[k], targets[k + 1 : k + 1 + ahead])
-        loop.period()
+        out = loop.period()[ACTUATOR]
         if k * TS >= exp.lead_in_s:
             errors.append(sim.plant(ACTUATOR).strain_true - targets[k])
+            predicted.append(out["strain_pred"] - out["strain_true"])
         backend.advance(TS)
     backend.close()
-    return float(math.sqrt(np.mean(np.square(errors))))
+    return float(math.sqrt(np.mean(np.square(errors)))), float(
+        math.sqrt(np.mean(np.square(predicted)))
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=300.0, help="seconds of the experiment")
     ap.add_argument("--delays", default="1,2", help="the late camera's delays, periods (comma)")
+    ap.add_argument("--no-undelayed", action="store_true", help="skip the camera without delay")
     args = ap.parse_args()
     delays = [int(d) for d in args.delays.split(",") if d.strip()]
     cases = [("direct strain", False, 0, True), ("camera strain", True, 0, True)]
+    if args.no_undelayed:
+        cases = cases[:1]
     for d in delays:
         cases += [
             (f"camera {d} periods late, {c}", True, d, c == "compensated")
@@ -84,11 +95,11 @@ def main() -> None:
     print(f"core {_core.__version__}, {args.duration:g} s of the staircase")
     for name, camera, delay, compensate in cases:
         t0 = time.perf_counter()
-        rms = run(camera, args.duration, delay, compensate)
+        rms, pred = run(camera, args.duration, delay, compensate)
         direct = rms if not camera else direct
         print(
-            f"{name}: tracking RMS {rms:.3e}, {rms / direct:.2f} x direct "
-            f"({time.perf_counter() - t0:.0f} s)",
+            f"{name}: tracking RMS {rms:.3e}, {rms / direct:.2f} x direct; one-step prediction "
+            f"of now RMS {pred:.3e} ({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )
 

@@ -72,16 +72,23 @@ def test_bank_equals_single_controllers():
     bank = _core.ControllerBank([model_json()] * n)
     singles = [_core.Controller(model_json()) for _ in range(n)]
     rng = np.random.default_rng(0)
-    for _ in range(200):
+    # A camera's latency on the second half (one actuator's unknown): per actuator as alone.
+    latency = np.array([0.06, np.nan, 0.045])
+    for k in range(200):
         strain = rng.uniform(0.0, 0.045, n)
         sp = rng.uniform(0.01, 0.04, n)
-        out = bank.step(strain, sp, np.full(n, 2.0), np.ones(n, bool), np.zeros(n))
+        lat = latency if k >= 100 else None
+        out = bank.step(strain, sp, np.full(n, 2.0), np.ones(n, bool), np.zeros(n), None, lat)
         for i, c in enumerate(singles):
-            o = c.step(float(strain[i]), float(sp[i]), 2.0)
+            li = float(latency[i]) if k >= 100 else math.nan
+            o = c.step(float(strain[i]), float(sp[i]), 2.0, latency_s=li)
             assert out["command_a"][i] == o["command_a"]
+            assert np.array_equal(out["ekf_innovation"][i], o["ekf_innovation"], equal_nan=True)
             assert out["fault"][i] == o["fault"]
     with pytest.raises(smactl.SmactlError, match="length 3"):
         bank.step(np.zeros(2), np.zeros(3), np.zeros(3), np.ones(3, bool), np.zeros(3))
+    with pytest.raises(smactl.SmactlError, match="length 3"):
+        bank.step(*(np.zeros(3),) * 3, np.ones(3, bool), np.zeros(3), None, np.zeros(2))
     with pytest.raises(smactl.SmactlError, match="out of range"):
         bank.set_mode(5, "pid")
 
