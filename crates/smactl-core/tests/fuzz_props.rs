@@ -196,7 +196,8 @@ fn doc<T: serde::Serialize>(x: &T) -> Value {
     serde_json::to_value(x).unwrap()
 }
 
-/// A plausible sample: a strain near the wire's, a setpoint, the thesis's resistance.
+/// A plausible sample: a strain near the wire's, a setpoint, the thesis's resistance; every
+/// third a camera's, 1.5 periods late (so a snapshot holds the latency history).
 fn plausible(k: usize) -> StepInput {
     StepInput {
         strain: 0.01 + 0.002 * (k % 7) as f64,
@@ -205,7 +206,7 @@ fn plausible(k: usize) -> StepInput {
         resistance_ohm: 2.0,
         valid: true,
         open_loop_a: 0.3,
-        latency_s: f64::NAN,
+        latency_s: if k % 3 == 2 { 0.045 } else { f64::NAN },
     }
 }
 
@@ -310,12 +311,12 @@ proptest! {
     }
 
     /// The whole step with any input (strain, setpoint, resistance, validity, open-loop current,
-    /// preview), in every mode: the safety contract holds at every step.
+    /// preview, latency), in every mode: the safety contract holds at every step.
     #[test]
     fn step_with_any_input_is_safe(
         xs in proptest::collection::vec(
             (any_f64(), any_f64(), any_f64(), any::<bool>(), any_f64(),
-             proptest::collection::vec(any_f64(), 0..40)),
+             proptest::collection::vec(any_f64(), 0..40), any_f64()),
             1..24),
         mode in 0usize..3,
         thesis in any::<bool>(),
@@ -323,7 +324,7 @@ proptest! {
         let s = if thesis { ControllerSettings::thesis() } else { ControllerSettings::default() };
         let mut c = Controller::new(&model(), s).unwrap();
         c.set_mode([Mode::Mpc, Mode::Pid, Mode::OpenLoop][mode]);
-        for (strain, setpoint, r, valid, ol, preview) in xs {
+        for (strain, setpoint, r, valid, ol, preview, latency_s) in xs {
             let x = StepInput {
                 strain,
                 setpoint,
@@ -331,7 +332,7 @@ proptest! {
                 resistance_ohm: r,
                 valid,
                 open_loop_a: ol,
-                latency_s: f64::NAN,
+                latency_s,
             };
             let out = c.step(&x);
             assert_safe(&c, &out)?;
