@@ -102,7 +102,8 @@ def run(
         backend = LateSim(sim, delay)
     backend.open([ACTUATOR])
     spec = ActuatorSpec(ACTUATOR, model.to_json(), settings, "default", "mpc")
-    loop = ControlLoop(backend, [spec], TS)
+    # A reading is stale after 3 periods; a late one after 3 more than its delay.
+    loop = ControlLoop(backend, [spec], TS, stale_after_s=(3 + delay) * TS)
     ahead = len(loop.preview_times(ACTUATOR, 0.0))
     n = round(min(exp.duration_s, duration) / TS)
     targets = [hot + exp.reference(k * TS) * (cold - hot) for k in range(n + ahead)]

@@ -935,6 +935,12 @@ impl Controller {
             if dt.is_finite() {
                 let dt = dt.clamp(-lim, lim);
                 s.t_est += dt;
+                // The latency history's temperatures as known now: a correction moves the
+                // estimate of then too, or a late reading's error would be corrected again at
+                // every period of the delay (`advanced`).
+                for (t_then, _) in s.past.iter_mut() {
+                    *t_then += dt;
+                }
                 let a = if cfg.convection_tau_s > 0.0 {
                     (cfg.ts / cfg.convection_tau_s).min(1.0)
                 } else {
@@ -1125,7 +1131,9 @@ pub fn step_batch(
 /// `y(k) = y_measured + y_model(k) - y_model(k - d)`, both predictions made with the model in
 /// force now (its curves as adapted so far) from the memory and temperature of then and of now
 /// (the temperature estimate, stepped with the commands applied since, is the state
-/// propagated over the delay). The EKF's innovation is then the reading against the
+/// propagated over the delay; the temperature of then carries the corrections made since, so
+/// that the difference is the model's own change over the delay and a correction is not
+/// repeated at every period of it). The EKF's innovation is then the reading against the
 /// prediction of when it was taken, and the MPC starts from now. None: nothing to compensate
 /// (off, no latency, no history yet, or a non-finite result).
 fn advanced(s: &ControllerState, x: &StepInput, t: f64) -> Option<f64> {
