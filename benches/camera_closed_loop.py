@@ -143,6 +143,7 @@ def main() -> None:
     ap.add_argument("--delays", default="1,2", help="the late camera's delays, periods (comma)")
     ap.add_argument("--no-undelayed", action="store_true", help="skip the camera without delay")
     ap.add_argument("--sweep", type=int, default=0, help="N seeds of the late direct strain")
+    ap.add_argument("--seed", type=int, default=1, help="the wire's seed (not --sweep)")
     args = ap.parse_args()
     delays = [int(d) for d in args.delays.split(",") if d.strip()]
     if args.sweep:
@@ -157,10 +158,10 @@ def main() -> None:
             for c in ("uncompensated", "compensated")
         ]
     direct = math.nan
-    print(f"core {_core.__version__}, {args.duration:g} s of the staircase")
+    print(f"core {_core.__version__}, {args.duration:g} s of the staircase, seed {args.seed}")
     for name, camera, delay, compensate in cases:
         t0 = time.perf_counter()
-        rms, pred = run(camera, args.duration, delay, compensate)
+        rms, pred = run(camera, args.duration, delay, compensate, args.seed)
         direct = rms if not camera else direct
         print(
             f"{name}: tracking RMS {rms:.3e}, {rms / direct:.2f} x direct; one-step prediction "
