@@ -18,6 +18,9 @@ length_mm = 100.0                   # the wire's length
 strain_at_reference = 0.0           # the wire's strain at the reference (first good) frame
 fps = 60.0                          # device: requested; file/folder: replay rate
 exposure = 100                      # device: CAP_PROP_EXPOSURE (the driver's unit)
+delay_s = 0.0                       # synthetic: the frame shows the wire this long ago
+log_frames_every = 0                # the daemon logs every Nth frame on /camera/ID/image (0: none)
+log_frames_format = "jpeg"          # or "png"
 ```
 
 A device, file or folder is read and measured on its own thread (`smactl.camera.capture`);
@@ -25,38 +28,54 @@ each read takes the newest frame's strain, its time the frame's capture time on 
 backend's clock (the inner reading's time less the frame's age), so the loop's staleness check
 judges the frame's age, not its arrival: dropped frames and a camera that stopped make the
 reading stale like any sensor's. A bad frame (dots not found, blurred, jumped) is a NaN strain.
-`latency_s` holds each camera's last ready-minus-capture time. Capture sources run on the wall
-clock: the inner backend must be hardware (or the sim with `realtime = true`).
+Each reading's `latency_s` is its frame's age at the read (capture time to the read: what
+the loop logs and the controller compensates); the backend's `latency_s` holds each camera's
+last ready-minus-capture time (the processing). Capture sources run on the wall clock: the
+inner backend must be hardware (or the sim with `realtime = true`).
 
 `synthetic` renders the marker (`smactl.camera.synthetic`: the thesis's sensor, region and lens)
 at the inner wire's `strain_true` x length on every read and measures it, on the backend's own
 time (for simulated wires: the whole closed loop on camera strain): the slide is at the wire's
 length change (`strain_true` x length), dot 0 at the field's left at zero strain, so a 100 mm
 wire's strains from 0 to 0.045 are in the field; the reference is the first read's
-`strain_true`, and `strain_at_reference` is not used.
+`strain_true`, and `strain_at_reference` is not used. `delay_s` makes it a camera with a
+latency: each read renders the wire as it was `delay_s` earlier (interpolated between the reads
+around then; the first read's until the reads reach back that far), and the reading's time and
+latency say so.
 
-Not yet: the latency in the log and the controller's prediction advanced by it; frames logged
-as `foxglove.CompressedImage`.
+Every frame measured since the last read is in the sample's `cameras` (`CameraFrame`: capture
+time on the backend's clock, the dots, the displacement, good or bad and why), which the daemon
+logs on `/camera/ID/markers`; every `log_frames_every`th frame also carries the frame
+compressed, logged on `/camera/ID/image` as `foxglove.CompressedImage` (off by default: a
+1032 x 250 JPEG is about 10-30 kB, so every frame at 33 Hz would be a few GB an hour).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from smactl.camera.calibration import load_calibration
-from smactl.camera.capture import CameraCapture, CaptureSettings
+from smactl.camera.capture import (
+    CameraCapture,
+    CameraSample,
+    CaptureSettings,
+    chosen,
+    dots,
+    encode_frame,
+)
 from smactl.camera.lens import THESIS_LENS, Lens, Roi
 from smactl.camera.marker import MarkerSettings, MarkerTracker
 from smactl.camera.opencv import CameraError
 from smactl.camera.synthetic import Marker, SyntheticCamera
-from smactl.daq.base import DaqBackend, DaqError, Sample
+from smactl.daq.base import CameraFrame, DaqBackend, DaqError, Sample
 from smactl.daq.fault import InnerOptions
 from smactl.daq.plugins import create_backend
 
@@ -77,6 +96,13 @@ class CameraSpec(BaseModel):
     fps: float | None = Field(None, gt=0, description="device: requested; file: replay rate")
     exposure: float | None = Field(None, description="device: CAP_PROP_EXPOSURE")
     max_jump_mm: float = Field(0.5, gt=0, description="a larger move between frames is bad")
+    delay_s: float = Field(
+        0.0, ge=0, le=10.0, description="synthetic: each frame shows the wire this long ago"
+    )
+    log_frames_every: int = Field(
+        0, ge=0, description="log every Nth frame as foxglove.CompressedImage (0: none)"
+    )
+    log_frames_format: Literal["jpeg", "png"] = Field("jpeg", description="the logged frames'")
 
 
 class CameraOptions(InnerOptions):
@@ -108,6 +134,8 @@ class CameraBackend:
         self.specs = opts.cameras
         self._captures: dict[str, CameraCapture] = {}
         self._synthetic: dict[str, tuple[SyntheticCamera, MarkerTracker, float]] = {}
+        #: Per synthetic camera, the wire's (time, strain_true) not older than its delay.
+        self._seen: dict[str, deque[tuple[float, float]]] = {}
         self._trackers: dict[str, MarkerTracker] = {}
         self._frames = 0
         #: Each camera's last ready-minus-capture time (s).
@@ -151,9 +179,14 @@ class CameraBackend:
                     f"backend {type(self.inner).__name__} on simulated time (use a hardware "
                     "backend, the sim with realtime = true, or source = synthetic)"
                 )
-            capture = CameraCapture(
-                CaptureSettings(spec.source, fps=spec.fps, exposure=spec.exposure), tracker
+            settings = CaptureSettings(
+                spec.source,
+                fps=spec.fps,
+                exposure=spec.exposure,
+                image_every=spec.log_frames_every,
+                image_format=spec.log_frames_format,
             )
+            capture = CameraCapture(settings, tracker)
             try:
                 capture.start()
             except CameraError as e:
@@ -165,9 +198,15 @@ class CameraBackend:
         """The inner sample with the cameras' strains (and their frames' times)."""
         sample = self.inner.read()
         actuators = dict(sample.actuators)
+        frames: dict[str, list[CameraFrame]] = {}
         now = time.monotonic()
         for name, capture in self._captures.items():
             reading = actuators.get(name)
+            # Every frame since the last read, its capture time on the backend's clock.
+            shift = (reading.t if reading is not None else sample.t) - now
+            frames[name] = [
+                _frame(s, s.t_capture + shift, self.specs[name]) for s in capture.drain()
+            ]
             if reading is None:
                 continue
             frame = capture.latest()
@@ -177,7 +216,8 @@ class CameraBackend:
                 continue
             self.latency_s[name] = frame.latency_s
             strain = frame.strain + spec.strain_at_reference
-            actuators[name] = replace(reading, strain=strain, t=reading.t - (now - frame.t_capture))
+            age = now - frame.t_capture
+            actuators[name] = replace(reading, strain=strain, t=reading.t - age, latency_s=age)
         for name, (camera, tracker, first) in self._synthetic.items():
             reading = actuators.get(name)
             if reading is None or not math.isfinite(reading.strain_true):
@@ -186,15 +226,54 @@ class CameraBackend:
             if math.isnan(first):
                 first = reading.strain_true
                 self._synthetic[name] = (camera, tracker, first)
+            t_seen, strain_seen = self._delayed(name, reading.t, reading.strain_true, spec)
             t0 = time.perf_counter()
             self._frames += 1
             # The slide at the wire's length change: dot 0 at its place in the field at zero
             # strain, so the 100 mm wire's 0 to 0.045 stays in the 6.9 mm field.
-            position = reading.strain_true * spec.length_mm
-            m = tracker.measure(camera.frame(position, seed=self._frames))
+            position = strain_seen * spec.length_mm
+            image = camera.frame(position, seed=self._frames)
+            m = tracker.measure(image)
             self.latency_s[name] = time.perf_counter() - t0
-            actuators[name] = replace(reading, strain=m.strain + first)
-        return replace(sample, actuators=actuators)
+            actuators[name] = replace(
+                reading, strain=m.strain + first, t=t_seen, latency_s=reading.t - t_seen
+            )
+            index = self._frames - 1
+            keep = chosen(index, spec.log_frames_every)
+            frames[name] = [
+                CameraFrame(
+                    t_seen,
+                    index,
+                    m.ok,
+                    m.reason,
+                    m.displacement_mm,
+                    m.strain + first,
+                    dots(m.dots_px),
+                    processing_s=self.latency_s[name],
+                    image=encode_frame(image, spec.log_frames_format) if keep else None,
+                    image_format=spec.log_frames_format if keep else "",
+                )
+            ]
+        return replace(sample, actuators=actuators, cameras={**sample.cameras, **frames})
+
+    def _delayed(
+        self, name: str, t: float, strain_true: float, spec: CameraSpec
+    ) -> tuple[float, float]:
+        """The (time, strain_true) a synthetic camera with `delay_s` shows at `t`: the wire at
+        `t - delay_s`, interpolated between the reads around it (a camera captures whether or
+        not the loop reads: a late period does not make the frame older); the first read's
+        while the reads do not reach back that far."""
+        seen = self._seen.setdefault(name, deque())
+        seen.append((t, strain_true))
+        # A period's rounding must not put a whole-period delay between the wrong two reads.
+        due = t - spec.delay_s
+        while len(seen) > 2 and seen[1][0] <= due + 1e-9:
+            seen.popleft()
+        (t0, y0), (t1, y1) = seen[0], seen[min(1, len(seen) - 1)]
+        if t0 > due + 1e-9 or t1 <= t0:
+            return t0, y0
+        w = min(max((due - t0) / (t1 - t0), 0.0), 1.0)
+        return due, y0 + w * (y1 - y0)
 
     def command(self, currents: Mapping[str, float]) -> None:
         """To the inner backend."""
@@ -210,3 +289,20 @@ class CameraBackend:
             capture.stop()
         self._captures.clear()
         self.inner.close()
+
+
+def _frame(s: CameraSample, t_capture: float, spec: CameraSpec) -> CameraFrame:
+    """A captured frame's sample as the backend reports it (`t_capture` on its clock)."""
+    return CameraFrame(
+        t_capture,
+        s.index,
+        s.ok,
+        s.reason,
+        s.displacement_mm,
+        s.strain + spec.strain_at_reference,
+        s.dots_px,
+        s.dropped,
+        s.latency_s,
+        s.image,
+        spec.log_frames_format if s.image is not None else "",
+    )
