@@ -258,7 +258,7 @@ impl PyControllerBank {
             open_loop_a.as_slice()?,
         ];
         let valid = valid.as_slice()?;
-        let latency_ok = latency.map_or(true, |a| a.len() == n);
+        let latency_ok = latency.is_none_or(|a| a.len() == n);
         if arrays.iter().any(|a| a.len() != n) || valid.len() != n || !latency_ok {
             return Err(BindError::from(Error::InvalidInput(format!(
                 "every input array must have length {n}"
