@@ -49,7 +49,7 @@ fn sample(k: usize, y: f64) -> StepInput {
         open_loop_a: 0.3 + 0.15 * (k as f64 * 0.01).sin(),
         // A camera's latency over the run's second half (0 to 12 periods: past the longest
         // compensated, the history full), unknown now and then.
-        latency_s: if k < STEPS / 2 || k % 13 == 0 {
+        latency_s: if k < STEPS / 2 || k.is_multiple_of(13) {
             f64::NAN
         } else {
             (k % 9) as f64 * 1.5 * TS
