@@ -138,6 +138,9 @@ def test_killed_daemon_device_off_within_timeout_then_sigterm_within_a_period(
         d = _daemon(tmp_path, sock, bus_options, model_file)
         try:
             _driven(device, d)
+            # Past a log flush (log_flush_s 0.5 s), so the killed run's log has a chunk to read
+            # (the CLI now starts in a tenth of a second: the kill used to come later by itself).
+            d.wait_until(d.status()["t"] + 0.6)
             killed = time.monotonic()
             d.proc.send_signal(signal.SIGKILL)
             d.proc.wait(timeout=10)
