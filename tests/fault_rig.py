@@ -72,6 +72,9 @@ class Rig:
     #: Per period: the loop's clock when its read returned (what the reading checks judge
     #: ages by, a few microseconds before them).
     read_at: list[float] = field(default_factory=list)
+    #: Per period: what the DAQ returned for the actuator (its reading's time and measured
+    #: values; nan and () without a reading), to find the last reading that moved.
+    readings: list[tuple[float, tuple[float, ...]]] = field(default_factory=list)
     tap: ClockTap | None = None
     _next: float = math.nan
 
@@ -97,6 +100,11 @@ class Rig:
         self.loop.period()
         if self.tap is not None:  # the read's start and end are the period's first two calls
             self.read_at.append(self.tap.calls[min(1, len(self.tap.calls) - 1)])
+        sample = self.loop.last_sample
+        a = sample.actuators.get("w") if sample is not None else None
+        self.readings.append(
+            (math.nan, ()) if a is None else (a.t, (a.strain, a.current_a, a.voltage_v))
+        )
         # At its read or its command: a fault that began between them acts on this period.
         self.active.append(
             tuple(dict.fromkeys(self.daq.last_active + self.daq.last_command_active))

@@ -329,11 +329,29 @@ def _detection(run: Run, row: Row, backend: str) -> int:
                 return j
         raise AssertionError(f"never {MAX_REJECTIONS} updates refused in a row")
     if row.from_reading:  # passed on the loop's clock (in real time a late period moves it)
-        at = run.rig.read_at
-        found = next((j for j in range(k, len(at)) if at[j] - at[k - 1] > row.threshold_s), None)
-        assert found is not None, f"{row.threshold_s} s never passed after period {k - 1}"
+        at, last = run.rig.read_at, _last_reading(run, row)
+        found = next((j for j in range(k, len(at)) if at[j] - at[last] > row.threshold_s), None)
+        assert found is not None, f"{row.threshold_s} s never passed after period {last}"
         return found
     return k + math.ceil(row.threshold_s / TS - 1e-9)
+
+
+def _last_reading(run: Run, row: Row) -> int:
+    """The period that read the last reading that moved before the fault held it: from the
+    period before the fault on, as long as the next one read a newer reading (a fault that
+    begins between a period's read and its command makes that period the fault's, with a fresh
+    reading). For a frozen sensor its values stop, for a stale one its time."""
+    r = run.rig.readings
+    frozen = row.code == "sensor_frozen"
+
+    def moved(j: int) -> bool:
+        (t0, v0), (t1, v1) = r[j - 1], r[j]
+        return v1 != v0 if frozen else t1 != t0
+
+    j = run.k_fault - 1
+    while j + 1 < len(r) and moved(j + 1):
+        j += 1
+    return j
 
 
 def _response_detection(run: Run, backend: str) -> int:
