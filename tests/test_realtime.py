@@ -5,7 +5,11 @@ was got is what the kernel shows for the loop's thread."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from daemon_helpers import DaemonProc, sim_actuator, thin_config
 from daemon_logs import events, only_log
@@ -81,3 +85,20 @@ def test_a_refused_setting_is_said_and_the_loop_runs_without_it(tmp_path, sockdi
         e for e in events(read_log(only_log(tmp_path / "logs"))) if e["code"] == "realtime_refused"
     ]
     assert e["level"] == "warning" and "CPUs [4095]" in e["message"]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="drops to another user: needs root")
+def test_memory_is_not_locked_under_a_finite_limit_without_the_capability():
+    # Locking every future page under a finite RLIMIT_MEMLOCK would make an allocation past it
+    # fail mid-run: refused up front. A child that is not root, with a 64 kB limit.
+    code = (
+        "import os, resource; from smactl.loop.daemon import realtime; "
+        "resource.setrlimit(resource.RLIMIT_MEMLOCK, (65536, 65536)); os.setuid(65534); "
+        "print(realtime.apply(None, True, None)[0].line())"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == (
+        "memory locked: refused (RLIMIT_MEMLOCK is 65536 bytes: locking every future page could "
+        "fail an allocation mid-run; set LimitMEMLOCK=infinity or CAP_IPC_LOCK)"
+    )

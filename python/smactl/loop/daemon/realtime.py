@@ -7,7 +7,9 @@ leaves the loop as it would be without it, which is how it ran before.
   that thread after the log writer and the socket threads have started, so they stay at normal
   priority). Needs `LimitRTPRIO=` (the shipped unit has 90), CAP_SYS_NICE or root.
 - `lock_memory`: `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page of the process is swapped out or
-  faulted in mid-period. Needs `LimitMEMLOCK=infinity` (the unit) or CAP_IPC_LOCK.
+  faulted in mid-period. Needs `LimitMEMLOCK=infinity` (the unit) or root: under a finite limit
+  it is refused, since every future page would count against it and an allocation past it
+  would fail mid-run.
 - `cpu_affinity`: the loop's thread on these CPUs (e.g. one isolated with `isolcpus=`).
 """
 
@@ -15,7 +17,9 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import os
+import resource
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -41,7 +45,7 @@ def apply(priority: int | None, lock_memory: bool, cpus: Sequence[int] | None) -
     if cpus is not None:
         out.append(_try(f"CPUs {sorted(cpus)}", lambda: os.sched_setaffinity(0, set(cpus))))
     if lock_memory:
-        out.append(_try("memory locked", _mlockall, "raise LimitMEMLOCK or grant CAP_IPC_LOCK"))
+        out.append(_try("memory locked", _mlockall, "set LimitMEMLOCK=infinity or CAP_IPC_LOCK"))
     if priority is not None:
         param = os.sched_param(priority)
         out.append(
@@ -64,6 +68,15 @@ def _try(setting: str, call: Callable[[], object], hint: str = "") -> Outcome:
 
 
 def _mlockall() -> None:
+    # Under a finite RLIMIT_MEMLOCK (and without root's CAP_IPC_LOCK) MCL_FUTURE would make an
+    # allocation past the limit fail mid-run: refused up front instead.
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+        raise OSError(
+            errno.EPERM,
+            f"RLIMIT_MEMLOCK is {soft} bytes: locking every future page could fail an "
+            "allocation mid-run",
+        )
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
         err = ctypes.get_errno()
