@@ -64,7 +64,12 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
         t_asked = d.status()["t"]
         r = d.cli("set", "0.02")
         assert r.returncode == 0 and "queued" in r.stdout, r.stderr
+        # The second snapshot published after the CLI returned comes from a period that
+        # drained the queued request (the first may be of the period it arrived in; a snapshot
+        # is published every STATUS_EVERY_S, so `status` alone can lag the loop).
         t_set = d.status()["t"]
+        for _ in range(2):
+            t_set = d.wait_until(t_set + 1e-6)["t"]
         for args, why in [
             (("set", "0.07"), "outside the configured range [0, 0.05]"),
             (("set", "0.02", "--actuator", "nope"), "unknown actuator 'nope'"),
@@ -176,9 +181,9 @@ def test_set_track_mode_reload_and_stop_through_the_cli(tmp_path, sockdir, model
     # tracked: after the set, the error shrinks and the last second sits near 0.02
     first = next(i for i, s in enumerate(state) if s["setpoint"] == 0.02)
     t0 = state[first]["t"]
-    # applied between the status before the CLI call and the period after the one after it
-    # (a bound that holds however long the CLI takes to start on a loaded machine)
-    assert t_asked <= t0 <= t_set + period + 1e-9, (t_asked, t0, t_set)
+    # applied between the status before the CLI call and the second snapshot after it (a
+    # bound that holds however long or short the CLI takes to start)
+    assert t_asked <= t0 <= t_set + 1e-9, (t_asked, t0, t_set)
     before_mode = [s for s in state if t0 <= s["t"] and s["mode"] == "pid"]
     err0 = abs(before_mode[0]["strain"] - 0.02)
     tail = [s["strain_true"] for s in before_mode if s["t"] > before_mode[-1]["t"] - 1.0]
